@@ -1,0 +1,128 @@
+"""The Dreamer agent: world model + actor-critic, their optimisers, one update, acting."""
+from __future__ import annotations
+
+import contextlib
+from typing import Any
+
+import torch
+from torch import nn
+
+from dreamer.behavior import ActorCritic
+from dreamer.objectives import make_objective
+from dreamer.world_model import WorldModel, preprocess
+from models import RSSM, State
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' -> cuda if available, else cpu."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device={name!r} but CUDA is not available; use --device cpu")
+    return torch.device(name)
+
+
+class Dreamer(nn.Module):
+    """DreamerV1 with a pluggable RSSM cell (`config.cell`) and objective (`config.objective`).
+
+    `update(batch)` performs one training step of all three networks on a replay batch;
+    `act(image, state, explore)` maps one observation per env to actions.
+    """
+
+    def __init__(self, config: Any, action_dim: int, device: torch.device) -> None:
+        super().__init__()
+        self.config, self.action_dim, self.device = config, action_dim, device
+        self.world_model = WorldModel(config, action_dim)
+        self.objective = make_objective(config)
+        self.behavior = ActorCritic(config, self.world_model.rssm.feat_size, action_dim,
+                                    self.objective)
+        self.to(device)
+        if config.channels_last:
+            self.world_model.encoder.to(memory_format=torch.channels_last)
+            self.world_model.decoder.to(memory_format=torch.channels_last)
+        if config.compile:
+            self.world_model.encoder.compile()
+            self.world_model.decoder.compile()
+        adam = lambda params, lr: torch.optim.Adam(params, lr=lr, eps=config.adam_eps)
+        self.model_params = list(self.world_model.parameters())
+        self.actor_params = list(self.behavior.actor.parameters())
+        self.value_params = list(self.behavior.value.parameters())
+        self.optimizers = {"model": adam(self.model_params, config.model_lr),
+                           "actor": adam(self.actor_params, config.actor_lr),
+                           "value": adam(self.value_params, config.value_lr)}
+        self.nonfinite_updates = 0  # consecutive updates skipped for non-finite values
+
+    def autocast(self) -> contextlib.AbstractContextManager:
+        """bf16 autocast for the networks when `precision: bf16`."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16,
+                              enabled=self.config.precision == "bf16")
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One Dreamer update. batch: image uint8 [B, T, 3, 64, 64], action [B, T, A],
+        reward [B, T] on the agent's device.
+
+        As in Dreamer, all three losses use the parameters from before this update. If any
+        gradient norm is not finite, no parameter changes (`nonfinite_updates` counts).
+        Returns detached scalar metrics (no host sync beyond one finiteness check).
+        """
+        for optimizer in self.optimizers.values():
+            optimizer.zero_grad(set_to_none=True)
+        with self.autocast():
+            model_loss, post, metrics = self.world_model.loss(batch)
+        model_loss.backward()
+        with self.autocast():
+            actor_loss, value_loss, behavior_metrics = self.behavior.losses(
+                post.detach(), self.world_model.rssm, self.world_model.reward)
+        actor_grads = torch.autograd.grad(actor_loss, self.actor_params, retain_graph=True)
+        value_grads = torch.autograd.grad(value_loss, self.value_params)
+        for params, grads in ((self.actor_params, actor_grads), (self.value_params, value_grads)):
+            for param, grad in zip(params, grads):
+                param.grad = grad
+        norms = {name: nn.utils.clip_grad_norm_(params, self.config.grad_clip)
+                 for name, params in (("model", self.model_params), ("actor", self.actor_params),
+                                      ("value", self.value_params))}
+        if bool(torch.isfinite(torch.stack(list(norms.values()))).all()):
+            for optimizer in self.optimizers.values():
+                optimizer.step()
+            self.nonfinite_updates = 0
+        else:
+            self.nonfinite_updates += 1
+        metrics.update(behavior_metrics)
+        metrics.update({f"{name}_grad_norm": norm.detach() for name, norm in norms.items()})
+        for name, value in self.world_model.rssm.cell.stats().items():
+            metrics[name] = torch.tensor(value)
+        return metrics
+
+    @torch.no_grad()
+    def act(self, image: torch.Tensor, state: tuple[State, torch.Tensor] | None,
+            explore: bool) -> tuple[torch.Tensor, tuple[State, torch.Tensor]]:
+        """image: uint8 [N, 3, 64, 64]; state: (latent, previous action) or None at reset.
+
+        Returns actions [N, A] in [-1, 1] (sampled plus Gaussian noise `expl_noise` when
+        exploring, else the mode) and the next state.
+        """
+        rssm = self.world_model.rssm
+        if state is None:
+            state = (rssm.initial(image.shape[0], self.device),
+                     torch.zeros(image.shape[0], self.action_dim, device=self.device))
+        latent, action = state
+        with self.autocast():
+            embed = self.world_model.encoder(preprocess(image))
+            latent, _ = rssm.obs_step(latent, action, embed)
+            dist = self.behavior.actor(RSSM.feat(latent))
+        if explore:
+            action = dist.rsample()[0]
+            action = (action + self.config.expl_noise * torch.randn_like(action)).clamp(-1, 1)
+        else:
+            action = dist.mode()
+        return action, (latent, action)
+
+    def training_state(self) -> dict[str, Any]:
+        """Networks and optimiser states, for a checkpoint."""
+        return {"networks": self.state_dict(),
+                "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()}}
+
+    def load_training_state(self, state: dict[str, Any]) -> None:
+        self.load_state_dict(state["networks"])
+        for name, optimizer in self.optimizers.items():
+            optimizer.load_state_dict(state["optimizers"][name])

@@ -1,0 +1,84 @@
+"""Behaviour learning in imagination: actor and value trained on latent rollouts.
+
+Shapes: H = horizon, N = number of start states (B * T of the replay batch).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from models import RSSM, ActionHead, DenseHead, State
+from models.rssm import stack_states
+
+
+def lambda_return(reward: torch.Tensor, value: torch.Tensor, discount: torch.Tensor,
+                  bootstrap: torch.Tensor, lambda_: float) -> torch.Tensor:
+    """TD(lambda) returns, time-major.
+
+    reward, value, discount: [H, ...] (value[t] estimates the return from step t);
+    bootstrap: [...] value after the last step. R_t = r_t + d_t ((1 - lambda) v_{t+1} +
+    lambda R_{t+1}), R_H = bootstrap. Returns [H, ...].
+    """
+    next_value = torch.cat([value[1:], bootstrap[None]], 0)
+    inputs = reward + discount * next_value * (1.0 - lambda_)
+    returns, last = [], bootstrap
+    for t in reversed(range(reward.shape[0])):
+        last = inputs[t] + discount[t] * lambda_ * last
+        returns.append(last)
+    return torch.stack(returns[::-1], 0)
+
+
+def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State,
+                  horizon: int) -> tuple[State, torch.Tensor]:
+    """Roll the prior forward `horizon` steps from `start` [N, ...] with actions from the
+    actor (on stop-gradient features, reparameterised).
+
+    Returns the imagined states [H, N, ...] and the actions' log-densities [H, N].
+    """
+    states, log_probs, state = [], [], start
+    for _ in range(horizon):
+        action, log_prob = actor(RSSM.feat(state).detach()).rsample()
+        state = rssm.img_step(state, action)
+        states.append(state)
+        log_probs.append(log_prob)
+    return stack_states(states, dim=0), torch.stack(log_probs, 0)
+
+
+class ActorCritic(nn.Module):
+    """Dreamer's actor (tanh-normal, backprop through the dynamics) and value head."""
+
+    def __init__(self, config: Any, feat_size: int, action_dim: int, objective: Any) -> None:
+        super().__init__()
+        self.actor = ActionHead(feat_size, action_dim, config.units, config.actor_layers,
+                                config.actor_init_std, config.actor_min_std,
+                                config.actor_mean_scale)
+        self.value = DenseHead(feat_size, config.units, config.value_layers)
+        self.objective = objective
+        self.horizon, self.gamma, self.lambda_ = config.horizon, config.gamma, config.lambda_
+
+    def losses(self, post: State, rssm: RSSM, reward_head: nn.Module
+               ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """Actor and value losses from imagination started at every posterior state.
+
+        post: detached posterior states [B, T, ...]. The value loss's graph reaches the
+        actor too; take each loss's gradient only for its own network's parameters.
+        """
+        start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
+        imagined, action_log_prob = imagine_ahead(rssm, self.actor, start, self.horizon)
+        feat = RSSM.feat(imagined)
+        reward = reward_head(feat).float()
+        value = self.value(feat).float()
+        discount = torch.full_like(reward[:-1], self.gamma)
+        returns = lambda_return(reward[:-1], value[:-1], discount, value[-1], self.lambda_)
+        weight = torch.cumprod(torch.cat([torch.ones_like(discount[:1]), discount[:-1]], 0),
+                               0).detach()
+        traj_weight = self.objective.weights(imagined)
+        entropy_bonus = self.objective.entropy_bonus(self.actor, RSSM.feat(start))
+        actor_loss = -(traj_weight * weight * returns).mean() - entropy_bonus
+        value_loss = (traj_weight * weight * 0.5 * (value[:-1] - returns.detach()).square()).mean()
+        metrics = {"actor_loss": actor_loss, "value_loss": value_loss,
+                   "imag_return": returns.mean(), "imag_reward": reward.mean(),
+                   "action_ent": -action_log_prob.mean()}
+        return actor_loss, value_loss, {k: v.detach() for k, v in metrics.items()}

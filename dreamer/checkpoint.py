@@ -1,0 +1,52 @@
+"""Checkpoints: atomic writes, loads with `weights_only=True`, and RNG state capture.
+
+A checkpoint is a dict of tensors, numbers, strings, lists and dicts only, so that
+`torch.load(..., weights_only=True)` executes no code.
+"""
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import numpy as np
+import torch
+
+
+def save(path: pathlib.Path, state: dict[str, Any]) -> None:
+    """Write `state` to `path` via a temporary file and a rename: never half-written."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
+
+
+def load(path: pathlib.Path) -> dict[str, Any] | None:
+    """The checkpoint at `path`, or None if there is none."""
+    if not path.exists():
+        return None
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def random_state_dict(state: np.random.RandomState) -> dict[str, Any]:
+    """A numpy RandomState's state as safe types (its key as an int64 tensor)."""
+    raw = state.get_state(legacy=False)
+    return {"key": torch.from_numpy(raw["state"]["key"].astype(np.int64)),
+            "pos": raw["state"]["pos"], "has_gauss": raw["has_gauss"], "gauss": raw["gauss"]}
+
+
+def load_random_state(state: np.random.RandomState, saved: dict[str, Any]) -> None:
+    state.set_state({"bit_generator": "MT19937",
+                     "state": {"key": saved["key"].numpy().astype(np.uint32), "pos": saved["pos"]},
+                     "has_gauss": saved["has_gauss"], "gauss": saved["gauss"]})
+
+
+def capture_rngs(rng: np.random.Generator, envs: dict[str, Any]) -> dict[str, Any]:
+    """torch's, the trainer's numpy Generator's and each env's task RNG."""
+    return {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state,
+            "envs": {name: random_state_dict(env.random_state()) for name, env in envs.items()}}
+
+
+def restore_rngs(saved: dict[str, Any], rng: np.random.Generator, envs: dict[str, Any]) -> None:
+    torch.set_rng_state(saved["torch"])
+    rng.bit_generator.state = saved["numpy"]
+    for name, env in envs.items():
+        load_random_state(env.random_state(), saved["envs"][name])

@@ -1,0 +1,73 @@
+"""Metrics to TensorBoard and to `metrics.jsonl` (one JSON object per line, with `step`).
+
+On resume from env step s, both continue without duplicates: TensorBoard's events from
+step s on are purged (`purge_step`), and `metrics.jsonl` is rewritten without rows at or
+after s (and without a torn last line from a crash), atomically.
+"""
+from __future__ import annotations
+
+import io
+import json
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+from PIL import Image
+from tensorboard.compat.proto.summary_pb2 import Summary
+from torch.utils.tensorboard import SummaryWriter
+
+
+def read_metrics(path: pathlib.Path) -> list[dict[str, Any]]:
+    """All complete rows of a metrics.jsonl (a torn last line is ignored)."""
+    rows = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return rows
+
+
+def gif_bytes(video: np.ndarray, fps: int = 10) -> bytes:
+    """uint8 [T, 3, H, W] -> animated GIF."""
+    frames = [Image.fromarray(np.ascontiguousarray(f.transpose(1, 2, 0))) for f in video]
+    with io.BytesIO() as buffer:
+        frames[0].save(buffer, format="GIF", save_all=True, append_images=frames[1:],
+                       duration=int(1000 / fps), loop=0)
+        return buffer.getvalue()
+
+
+class Logger:
+    def __init__(self, logdir: pathlib.Path, step: int) -> None:
+        self.logdir = pathlib.Path(logdir)
+        self.path = self.logdir / "metrics.jsonl"
+        kept = [row for row in read_metrics(self.path) if row.get("step", math.inf) < step]
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text("".join(json.dumps(row) + "\n" for row in kept))
+        tmp.replace(self.path)
+        self.writer = SummaryWriter(str(self.logdir), purge_step=step if step else None)
+        self._file = open(self.path, "a")
+
+    def scalars(self, step: int, metrics: dict[str, float]) -> None:
+        """One row in metrics.jsonl and one scalar per name in TensorBoard."""
+        row = {"step": int(step), **{k: float(v) for k, v in metrics.items()}}
+        self._file.write(json.dumps(row) + "\n")  # one write per row: no torn lines mid-run
+        self._file.flush()
+        for name, value in metrics.items():
+            self.writer.add_scalar(name, float(value), step)
+
+    def video(self, name: str, step: int, video: np.ndarray, fps: int = 10) -> None:
+        """An animated GIF (TensorBoard's Images tab) from uint8 [T, 3, H, W]."""
+        image = Summary.Image(height=video.shape[2], width=video.shape[3], colorspace=3,
+                              encoded_image_string=gif_bytes(video, fps))
+        self.writer._get_file_writer().add_summary(
+            Summary(value=[Summary.Value(tag=name, image=image)]), step)
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def close(self) -> None:
+        self.writer.close()
+        self._file.close()

@@ -1,0 +1,198 @@
+"""The training loop: prefill, then alternate training phases, evaluation and collection.
+
+Everything happens at episode boundaries, so a checkpoint never holds a half episode.
+The replay on disk is the record of collected env steps: on restart, `step` is read from
+it, and the updates and evaluations that the schedule owes at that step are run (so a
+checkpoint older than the replay catches up instead of losing work).
+"""
+from __future__ import annotations
+
+import pathlib
+import time
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from dreamer import checkpoint
+from dreamer import config as configuration
+from dreamer.agent import Dreamer, resolve_device
+from dreamer.logger import Logger
+from dreamer.replay import Replay
+from envs import make_env
+
+Policy = Callable[[np.ndarray, Any], tuple[np.ndarray, Any]]
+
+
+class NonFiniteError(RuntimeError):
+    """Too many consecutive updates had non-finite losses or gradients."""
+
+
+def run_episode(env: Any, policy: Policy, render: bool = True) -> dict[str, np.ndarray]:
+    """One episode as arrays of length L + 1 (see `dreamer.replay`); policy(image, state)."""
+    obs = env.reset()
+    images, actions, rewards = [obs["image"]], [np.zeros(env.action_dim, np.float32)], [0.0]
+    state, done = None, False
+    while not done:
+        action, state = policy(obs["image"], state)
+        obs, reward, done, _ = env.step(action)
+        images.append(obs["image"])
+        actions.append(action)
+        rewards.append(reward)
+    return {"image": np.stack(images), "action": np.stack(actions).astype(np.float32),
+            "reward": np.asarray(rewards, np.float32)}
+
+
+def updates_due(config: Any, step: int) -> int:
+    """Updates the schedule owes by env step `step`: pretrain after the prefill, then
+    `train_steps` every `train_every` env steps."""
+    if step < config.prefill or config.train_steps == 0:
+        return 0
+    return config.pretrain + (step - config.prefill) // config.train_every * config.train_steps
+
+
+class Trainer:
+    """Owns the envs, the agent, the replay and the logger of one run in `logdir`."""
+
+    def __init__(self, config: Any, logdir: pathlib.Path) -> None:
+        self.config, self.logdir = config, pathlib.Path(logdir)
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        self.device = resolve_device(config.device)
+        self.env = make_env(config, config.seed)
+        self.eval_env = make_env(config, config.seed + 10_000)
+        self.env.reset()  # renders once: a broken GL setup fails here, before any write
+        self.logdir.mkdir(parents=True, exist_ok=True)
+        configuration.save(config, self.logdir / "config.yaml")
+        self.replay = Replay(self.logdir / "replay", config.replay_ram_steps)
+        self.agent = Dreamer(config, self.env.action_dim, self.device)
+        self.counters = {"updates": 0, "last_eval": 0, "last_log": 0, "last_video": 0,
+                         "last_checkpoint": 0}
+        saved = checkpoint.load(self.logdir / "checkpoint.pt")
+        if saved is not None:
+            self.agent.load_training_state(saved["agent"])
+            self.counters.update(saved["counters"])
+            checkpoint.restore_rngs(saved["rngs"], self.rng, self.envs())
+        self.step = self.replay.total_steps * config.action_repeat
+        self.logger = Logger(self.logdir, self.step)
+        self.resumed_from = self.step if saved is not None or self.step else None
+        self._metrics: list[dict[str, torch.Tensor]] = []
+        self._returns: dict[str, float] = {}
+        self._clock = (time.time(), self.step, self.counters["updates"])
+
+    def envs(self) -> dict[str, Any]:
+        return {"train": self.env, "eval": self.eval_env}
+
+    # -- the loop -------------------------------------------------------------------------
+    def run(self) -> None:
+        config = self.config
+        while self.step < config.steps:
+            if self.step < config.prefill:
+                self.collect(self.random_policy)
+                continue
+            self.train_phase()
+            if self.step - self.counters["last_eval"] >= config.eval_every:
+                self.evaluate()
+            if self.step - self.counters["last_checkpoint"] >= config.checkpoint_every:
+                self.save()
+            self.collect(self.agent_policy(explore=True))
+        self.train_phase()
+        if self.counters["last_eval"] < self.step:
+            self.evaluate()
+        self.save()
+        self.logger.close()
+
+    def collect(self, policy: Policy) -> None:
+        start = time.time()
+        episode = run_episode(self.env, policy)
+        steps = (len(episode["reward"]) - 1) * self.config.action_repeat
+        self._returns["collect_fps"] = steps / max(time.time() - start, 1e-9)
+        self.replay.add(episode)
+        self.step += steps
+        self._returns["train_return"] = float(episode["reward"].sum())
+        self._returns["train_length"] = float(len(episode["reward"]) - 1)
+        self.log_if_due()
+
+    def train_phase(self) -> None:
+        """Run the updates the schedule owes now."""
+        while self.counters["updates"] < updates_due(self.config, self.step):
+            self._metrics.append(self.agent.update(self.sample_batch()))
+            self.counters["updates"] += 1
+            if self.agent.nonfinite_updates >= self.config.max_nonfinite:
+                raise NonFiniteError(
+                    f"{self.agent.nonfinite_updates} consecutive updates had non-finite "
+                    f"losses or gradients (max_nonfinite={self.config.max_nonfinite}); the "
+                    f"last checkpoint (step {self.counters['last_checkpoint']}) is intact")
+        self.log_if_due()
+
+    def sample_batch(self) -> dict[str, torch.Tensor]:
+        config = self.config
+        batch = self.replay.sample(config.batch_size, config.batch_length, self.rng,
+                                   self.agent.objective.replay_window)
+        return {k: torch.from_numpy(v).to(self.device, non_blocking=True) for k, v in batch.items()}
+
+    def evaluate(self) -> None:
+        episodes = [run_episode(self.eval_env, self.agent_policy(explore=False))
+                    for _ in range(self.config.eval_episodes)]
+        returns = [float(e["reward"].sum()) for e in episodes]
+        metrics = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
+                   "eval_length": float(len(episodes[0]["reward"]) - 1)}
+        self.logger.scalars(self.step, metrics)
+        self._returns["eval_return"] = metrics["eval_return"]
+        if self.config.video_every and self.step - self.counters["last_video"] >= self.config.video_every:
+            self.logger.video("eval_policy", self.step, episodes[0]["image"])
+            batch = {k: v[:6] for k, v in self.sample_batch().items()}
+            with self.agent.autocast():
+                video = self.agent.world_model.open_loop(batch)
+            self.logger.video("openloop", self.step, video.cpu().numpy())
+            self.counters["last_video"] = self.step
+        self.counters["last_eval"] = self.step
+        self.logger.flush()
+
+    def save(self) -> None:
+        """Checkpoint networks, optimisers, counters and RNGs (atomically)."""
+        self.counters["last_checkpoint"] = self.step
+        state = {"agent": self.agent.training_state(), "counters": dict(self.counters),
+                 "rngs": checkpoint.capture_rngs(self.rng, self.envs()), "step": self.step}
+        checkpoint.save(self.logdir / "checkpoint.pt", state)
+
+    # -- policies -------------------------------------------------------------------------
+    def random_policy(self, image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+        return self.rng.uniform(-1, 1, self.env.action_dim).astype(np.float32), None
+
+    def agent_policy(self, explore: bool) -> Policy:
+        def policy(image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+            image = torch.from_numpy(image)[None].to(self.device)
+            action, state = self.agent.act(image, state, explore)
+            return action[0].float().cpu().numpy(), state
+        return policy
+
+    # -- logging --------------------------------------------------------------------------
+    def log_if_due(self) -> None:
+        if self.step - self.counters["last_log"] < self.config.log_every:
+            return
+        now, step0, updates0 = self._clock
+        elapsed = max(time.time() - now, 1e-9)
+        metrics = dict(self._returns)
+        metrics.pop("eval_return", None)
+        if self._metrics:
+            names = self._metrics[0].keys()
+            means = torch.stack([torch.stack([m[n].float() for n in names]) for m in self._metrics]).mean(0)
+            metrics.update(zip(names, means.tolist()))
+        metrics["fps"] = (self.step - step0) / elapsed
+        metrics["updates_per_second"] = (self.counters["updates"] - updates0) / elapsed
+        metrics["updates"] = self.counters["updates"]
+        self.logger.scalars(self.step, metrics)
+        self.print_progress(metrics)
+        self._metrics.clear()
+        self._clock = (time.time(), self.step, self.counters["updates"])
+        self.counters["last_log"] = self.step
+
+    def print_progress(self, metrics: dict[str, float]) -> None:
+        rate = metrics["fps"]
+        eta = (self.config.steps - self.step) / rate if rate > 0 else float("inf")
+        eval_return = self._returns.get("eval_return")
+        print(f"step {self.step:>8d}/{self.config.steps} | {rate:6.1f} env steps/s | "
+              f"train return {metrics.get('train_return', float('nan')):7.1f} | eval return "
+              f"{'-' if eval_return is None else f'{eval_return:7.1f}'} | updates "
+              f"{self.counters['updates']} | ETA {eta / 60:5.1f} min", flush=True)

@@ -1,0 +1,73 @@
+"""The world model: encoder, RSSM, image decoder and reward head, and its loss."""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from models import RSSM, ConvDecoder, ConvEncoder, DenseHead, State, make_cell
+from models.rssm import gaussian_kl
+
+
+def preprocess(image: torch.Tensor) -> torch.Tensor:
+    """uint8 [..., 3, 64, 64] -> float [..., 3, 64, 64] in [-0.5, 0.5]."""
+    return image.float() / 255.0 - 0.5
+
+
+class WorldModel(nn.Module):
+    """Dreamer's world model; `loss` is the negative ELBO with free nats."""
+
+    def __init__(self, config: Any, action_dim: int) -> None:
+        super().__init__()
+        self.encoder = ConvEncoder(config.cnn_depth)
+        cell = make_cell(config, config.hidden)
+        self.rssm = RSSM(cell, action_dim, self.encoder.embed_size, config.stoch,
+                         config.hidden, config.min_std)
+        self.decoder = ConvDecoder(self.rssm.feat_size, config.cnn_depth)
+        self.reward = DenseHead(self.rssm.feat_size, config.units, config.reward_layers)
+        self.free_nats, self.kl_scale = config.free_nats, config.kl_scale
+
+    def loss(self, batch: dict[str, torch.Tensor]
+             ) -> tuple[torch.Tensor, State, dict[str, torch.Tensor]]:
+        """batch: image uint8 [B, T, 3, 64, 64], action [B, T, A], reward [B, T].
+
+        Returns the loss (a scalar), the posterior states [B, T, ...] and detached metrics.
+        Log-likelihoods are of unit-variance Normals, up to their constant.
+        """
+        image = preprocess(batch["image"])
+        embed = self.encoder(image)
+        post, prior = self.rssm.observe(embed, batch["action"])
+        feat = self.rssm.feat(post)
+        image_nll = 0.5 * (self.decoder(feat).float() - image).square().sum((-3, -2, -1)).mean()
+        reward_nll = 0.5 * (self.reward(feat).float() - batch["reward"]).square().mean()
+        kl = gaussian_kl(post, prior).mean()
+        loss = self.kl_scale * torch.clamp(kl, min=self.free_nats) + image_nll + reward_nll
+        metrics = {"model_loss": loss, "image_loss": image_nll, "reward_loss": reward_nll,
+                   "kl": kl, "prior_ent": entropy(prior), "post_ent": entropy(post)}
+        return loss, post, {k: v.detach() for k, v in metrics.items()}
+
+    @torch.no_grad()
+    def open_loop(self, batch: dict[str, torch.Tensor], context: int = 5) -> torch.Tensor:
+        """Truth / model / error video: uint8 [T, 3, 3 * 64, B * 64] for B sequences.
+
+        The model filters the first `context` frames, then predicts the rest open-loop
+        from the batch's actions.
+        """
+        image = preprocess(batch["image"])
+        embed = self.encoder(image[:, :context])
+        post, _ = self.rssm.observe(embed, batch["action"][:, :context])
+        last = post.map(lambda x: x[:, -1])
+        prior = self.rssm.imagine(batch["action"][:, context:], last)
+        recon = self.decoder(self.rssm.feat(post)).float()
+        openl = self.decoder(self.rssm.feat(prior)).float()
+        model = torch.cat([recon, openl], 1)
+        error = (model - image + 1.0) / 2.0
+        video = torch.cat([image, model, error - 0.5], 3)  # stack rows along height
+        video = ((video + 0.5).clamp(0, 1) * 255).to(torch.uint8)
+        return video.permute(1, 2, 3, 0, 4).reshape(*video.shape[1:4], -1)
+
+
+def entropy(state: State) -> torch.Tensor:
+    """Mean differential entropy of the diagonal Gaussian over the stochastic state."""
+    return (0.5 * (1.0 + torch.log(2 * torch.pi * state.std.square()))).sum(-1).mean()

@@ -1,0 +1,118 @@
+"""Dreamer's networks: the conv encoder and decoder, dense heads and the action head.
+
+Images enter as float tensors [..., 3, 64, 64] in [-0.5, 0.5]; leading dims are flattened
+for the convolutions and restored after.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "softplus": nn.Softplus}
+
+
+def mlp(inp: int, units: int, layers: int, out: int, act: str = "elu") -> nn.Sequential:
+    """`layers` hidden layers of `units` with activation `act`, then a linear output."""
+    modules: list[nn.Module] = []
+    for _ in range(layers):
+        modules += [nn.Linear(inp, units), ACTIVATIONS[act]()]
+        inp = units
+    modules.append(nn.Linear(inp, out))
+    return nn.Sequential(*modules)
+
+
+class ConvEncoder(nn.Module):
+    """[..., 3, 64, 64] image -> [..., 32 * depth] embedding (4 convs, kernel 4, stride 2)."""
+
+    def __init__(self, depth: int = 32) -> None:
+        super().__init__()
+        channels = [3, depth, 2 * depth, 4 * depth, 8 * depth]
+        layers: list[nn.Module] = []
+        for cin, cout in zip(channels[:-1], channels[1:]):
+            layers += [nn.Conv2d(cin, cout, 4, stride=2), nn.ReLU()]
+        self.net = nn.Sequential(*layers)
+        self.embed_size = 32 * depth
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        batch = image.shape[:-3]
+        x = image.reshape(-1, *image.shape[-3:])
+        if self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.net(x).reshape(*batch, self.embed_size)
+
+
+class ConvDecoder(nn.Module):
+    """[..., feat] -> [..., 3, 64, 64] image mean (transposed convs, kernels 5, 5, 6, 6)."""
+
+    def __init__(self, feat_size: int, depth: int = 32) -> None:
+        super().__init__()
+        self.linear = nn.Linear(feat_size, 32 * depth)
+        self.net = nn.Sequential(
+            nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2), nn.ReLU(),
+            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(),
+            nn.ConvTranspose2d(2 * depth, depth, 6, stride=2), nn.ReLU(),
+            nn.ConvTranspose2d(depth, 3, 6, stride=2))
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        batch = feat.shape[:-1]
+        x = self.linear(feat.reshape(-1, feat.shape[-1]))[:, :, None, None]
+        if self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.net(x).reshape(*batch, 3, 64, 64)
+
+
+class DenseHead(nn.Module):
+    """[..., inp] -> [...] mean of a unit-variance Normal (reward and value heads)."""
+
+    def __init__(self, inp: int, units: int, layers: int) -> None:
+        super().__init__()
+        self.net = mlp(inp, units, layers, 1)
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        return self.net(feat).squeeze(-1)
+
+
+class TanhNormal:
+    """A Normal(mean, std) squashed by tanh; all tensors [..., action_dim], fp32."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        self.mean, self.std = mean, std
+
+    def rsample(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action in (-1, 1) and its log-density [...] (summed over dims)."""
+        noise = torch.randn_like(self.mean)
+        raw = self.mean + self.std * noise
+        log_prob = (-0.5 * noise.square() - self.std.log() - 0.5 * math.log(2 * math.pi)
+                    - 2.0 * (math.log(2.0) - raw - F.softplus(-2.0 * raw)))
+        return torch.tanh(raw), log_prob.sum(-1)
+
+    def mode(self) -> torch.Tensor:
+        return torch.tanh(self.mean)
+
+    def entropy(self) -> torch.Tensor:
+        """A one-sample estimate of the entropy [...] (no closed form for the tanh-normal)."""
+        return -self.rsample()[1]
+
+
+class ActionHead(nn.Module):
+    """[..., feat] -> TanhNormal over actions (Dreamer's tanh_normal head).
+
+    mean = mean_scale * tanh(raw_mean / mean_scale); std = softplus(raw + s0) + min_std with
+    s0 chosen so that the initial std is `init_std`.
+    """
+
+    def __init__(self, inp: int, action_dim: int, units: int, layers: int,
+                 init_std: float = 5.0, min_std: float = 1e-4, mean_scale: float = 5.0) -> None:
+        super().__init__()
+        self.net = mlp(inp, units, layers, 2 * action_dim)
+        self.raw_init_std = math.log(math.expm1(init_std))
+        self.min_std, self.mean_scale = min_std, mean_scale
+
+    def forward(self, feat: torch.Tensor) -> TanhNormal:
+        mean, std = self.net(feat).float().chunk(2, -1)
+        mean = self.mean_scale * torch.tanh(mean / self.mean_scale)
+        std = F.softplus(std + self.raw_init_std) + self.min_std
+        return TanhNormal(mean, std)

@@ -1,0 +1,140 @@
+"""The neural-ODE deterministic path (NODA): h' = h(tau) with dh/dt = f(h, x), h(0) = h.
+
+x (the cell input: embedded previous stochastic state and action) is held constant over
+[0, tau], as the action is a generalised force over one control interval. The ODE is
+solved by torchdiffeq on the augmented state y = (h, x) with dx/dt = 0, so that x gets
+gradients on both the direct and the adjoint (`odeint_adjoint`) paths.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+from torchdiffeq import odeint, odeint_adjoint
+
+from models.cells import DeterministicCell
+from models.networks import mlp
+
+FIXED_STEP_METHODS = ("euler", "midpoint", "heun2", "heun3", "rk4", "explicit_adams",
+                      "implicit_adams", "fixed_adams")
+ADAPTIVE_METHODS = ("dopri5", "dopri8", "bosh3", "fehlberg2", "adaptive_heun")
+
+
+def small_last_layer(net: nn.Sequential, scale: float = 0.01) -> nn.Sequential:
+    """Shrink the output layer so that the field starts near zero (h' ~ h): stable start."""
+    last = net[-1]
+    with torch.no_grad():
+        last.weight.mul_(scale)
+        last.bias.zero_()
+    return net
+
+
+class MLPField(nn.Module):
+    """dh/dt = MLP([h, x]): h [B, size], x [B, input_size] -> [B, size]."""
+
+    def __init__(self, size: int, input_size: int, hidden: int, layers: int, act: str) -> None:
+        super().__init__()
+        self.net = small_last_layer(mlp(size + input_size, hidden, layers, size, act))
+
+    def forward(self, h: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([h, x], -1))
+
+
+class HamiltonianField(nn.Module):
+    """Hamilton's equations with a learned energy and a learned generalised force.
+
+    h = (q, p), K dims each. dq/dt = dH/dp, dp/dt = -dH/dq + Q(q, x) [- d * dH/dp], with
+    H = MLP(q, p) a scalar, Q = MLP(q, x), and the optional damping d = softplus(c) >= 0.
+    With Q = 0 and no damping the flow conserves H.
+    """
+
+    def __init__(self, dof: int, input_size: int, hidden: int, layers: int, act: str,
+                 damping: bool = False) -> None:
+        super().__init__()
+        self.energy = mlp(2 * dof, hidden, layers, 1, act)
+        self.force = small_last_layer(mlp(dof + input_size, hidden, layers, dof, act))
+        self.damping = nn.Parameter(torch.full((dof,), -3.0)) if damping else None
+
+    def forward(self, h: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        create_graph = torch.is_grad_enabled()  # no second-order graph when acting
+        with torch.enable_grad():
+            u = h if h.requires_grad else h.detach().requires_grad_(True)
+            grad = torch.autograd.grad(self.energy(u).float().sum(), u,
+                                       create_graph=create_graph)[0]
+        dh_dq, dh_dp = grad.chunk(2, -1)
+        q = h[..., :h.shape[-1] // 2]
+        dp = -dh_dq + self.force(torch.cat([q, x], -1)).float()
+        if self.damping is not None:
+            dp = dp - F.softplus(self.damping) * dh_dp
+        return torch.cat([dh_dp, dp], -1)
+
+
+class AugmentedDynamics(nn.Module):
+    """d(h, x)/dt = (field(h, x), 0) for torchdiffeq; counts function evaluations."""
+
+    def __init__(self, field: nn.Module, size: int) -> None:
+        super().__init__()
+        self.field, self.size = field, size
+        self.nfe = 0
+
+    def forward(self, t: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        self.nfe += 1
+        h, x = y[..., :self.size], y[..., self.size:]
+        return torch.cat([self.field(h, x).to(y.dtype), torch.zeros_like(x)], -1)
+
+
+class ODECell(DeterministicCell):
+    """h' = ODESolve(field, h, [0, tau]) with x held constant; same interface as GRUCell.
+
+    `method` is any torchdiffeq method; fixed-step ones take `steps` steps of tau / steps,
+    adaptive ones use `rtol`/`atol`. `adjoint` integrates gradients backwards in time
+    (O(1) memory in the number of steps, usually slower).
+    """
+
+    def __init__(self, field: nn.Module, size: int, tau: float = 1.0, method: str = "rk4",
+                 steps: int = 1, rtol: float = 1e-3, atol: float = 1e-4,
+                 adjoint: bool = False) -> None:
+        super().__init__()
+        if method not in FIXED_STEP_METHODS + ADAPTIVE_METHODS:
+            raise ValueError(f"unknown ODE method {method!r}; allowed: "
+                             f"{', '.join(FIXED_STEP_METHODS + ADAPTIVE_METHODS)}")
+        self.size = size
+        self.dynamics = AugmentedDynamics(field, size)
+        self.register_buffer("times", torch.tensor([0.0, tau]), persistent=False)
+        self.solver: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol}
+        if method in FIXED_STEP_METHODS:
+            self.solver["options"] = {"step_size": tau / steps}
+        self.integrate = odeint_adjoint if adjoint else odeint
+        self._calls, self._seconds = 0, 0.0
+
+    @classmethod
+    def from_config(cls, config: Any, input_size: int) -> "ODECell":
+        """Build from the `ode_*` keys; `ode_dof` = K > 0 sets the state size to 2K."""
+        size = 2 * config.ode_dof if config.ode_dof else config.deter
+        fields = {
+            "mlp": lambda: MLPField(size, input_size, config.ode_hidden, config.ode_layers,
+                                    config.ode_act),
+            "hamiltonian": lambda: HamiltonianField(size // 2, input_size, config.ode_hidden,
+                                                    config.ode_layers, config.ode_act,
+                                                    config.ode_damping),
+        }
+        return cls(fields[config.ode_field](), size, config.ode_tau, config.ode_method,
+                   config.ode_steps, config.ode_rtol, config.ode_atol, config.ode_adjoint)
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        start = time.perf_counter()
+        y0 = torch.cat([h.float(), x.float()], -1)
+        y = self.integrate(self.dynamics, y0, self.times, **self.solver)[-1]
+        self._calls += 1
+        self._seconds += time.perf_counter() - start
+        return y[..., :self.size]
+
+    def stats(self) -> dict[str, float]:
+        """Mean function evaluations and seconds per RSSM step (forward integration only)."""
+        calls = max(self._calls, 1)
+        out = {"ode_nfe": self.dynamics.nfe / calls, "ode_ms": 1000 * self._seconds / calls}
+        self.dynamics.nfe, self._calls, self._seconds = 0, 0, 0.0
+        return out

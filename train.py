@@ -1,0 +1,80 @@
+"""Train a Dreamer agent on a pixel DeepMind Control task.
+
+    python train.py --task dmc_walker_walk --variant gru --configs defaults cpu \
+        --seed 0 --steps 100000 --logdir runs/walker_gru_s0 --device auto
+
+Any key of configs.yaml can be set as `--key value`. Rerunning the same command resumes
+the run in its logdir. Errors in the arguments exit with code 2 before anything is written.
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+from dreamer import config as configuration
+
+# Keys that may change when a run resumes; any other difference is refused.
+RESUMABLE_CHANGES = ("steps", "device", "log_every", "video_every", "checkpoint_every",
+                     "eval_every", "eval_episodes", "max_nonfinite", "compile",
+                     "replay_ram_steps")
+
+
+def build_parser(blocks: dict, tasks: list[str]) -> argparse.ArgumentParser:
+    epilog = (f"variants: {', '.join(configuration.VARIANTS)}\n"
+              f"config blocks: {', '.join(blocks)}\n"
+              f"tasks: {', '.join(tasks)}\n"
+              f"Any key of configs.yaml may be set as --key value; see configs.yaml.")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=epilog,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--configs", nargs="+", default=["defaults"],
+                        help="config blocks to merge, left to right (default: defaults)")
+    parser.add_argument("--variant", default=None,
+                        help=f"world-model variant: {', '.join(configuration.VARIANTS)}")
+    parser.add_argument("--logdir", default=None,
+                        help="run folder (default: runs/<task>_<variant>_s<seed>)")
+    parser.add_argument("--allow-config-change", action="store_true",
+                        help="resume even if the logdir's config differs from this one")
+    return parser
+
+
+def check_resume(logdir: pathlib.Path, config: configuration.Config, allow: bool) -> None:
+    """Refuse to resume a run whose saved config differs in keys that matter."""
+    path = logdir / "config.yaml"
+    if not path.exists():
+        return
+    saved = configuration.load(path)
+    differ = sorted(k for k in set(saved) | set(config)
+                    if saved.get(k) != config.get(k) and k not in RESUMABLE_CHANGES)
+    if differ and not allow:
+        changes = ", ".join(f"{k}: {saved.get(k)!r} -> {config.get(k)!r}" for k in differ)
+        raise configuration.ConfigError(
+            f"{logdir} holds a run with a different config ({changes}); use another "
+            f"--logdir, or --allow-config-change to resume it anyway")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from envs import RenderingError, check_task, task_names
+    try:
+        blocks = configuration.load_blocks()
+        parser = build_parser(blocks, task_names())
+        args, rest = parser.parse_known_args(argv)
+        overrides = configuration.parse_overrides(rest, blocks["defaults"])
+        config = configuration.compose(args.configs, args.variant, overrides, blocks)
+        check_task(config.task)
+        logdir = pathlib.Path(args.logdir or f"runs/{config.task}_{config.variant}_s{config.seed}")
+        check_resume(logdir, config, args.allow_config_change)
+        from dreamer.trainer import Trainer
+        trainer = Trainer(config, logdir)
+    except (configuration.ConfigError, RenderingError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    if trainer.resumed_from is not None:
+        print(f"resuming {logdir} at env step {trainer.resumed_from}", flush=True)
+    trainer.run()
+    print(f"done: {logdir} ({trainer.step} env steps, {trainer.counters['updates']} updates)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
