@@ -5,6 +5,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from models import RSSM, ConvDecoder, ConvEncoder, DenseHead, State, make_cell
 from models.rssm import gaussian_kl
@@ -39,7 +40,8 @@ class WorldModel(nn.Module):
         embed = self.encoder(image)
         post, prior = self.rssm.observe(embed, batch["action"])
         feat = self.rssm.feat(post)
-        image_nll = 0.5 * (self.decoder(feat).float() - image).square().sum((-3, -2, -1)).mean()
+        frames = image.shape[0] * image.shape[1]  # fused squared error: one pass over pixels
+        image_nll = 0.5 * F.mse_loss(self.decoder(feat).float(), image, reduction="sum") / frames
         reward_nll = 0.5 * (self.reward(feat).float() - batch["reward"]).square().mean()
         kl = gaussian_kl(post, prior).mean()
         loss = self.kl_scale * torch.clamp(kl, min=self.free_nats) + image_nll + reward_nll

@@ -80,6 +80,11 @@ class DMCEnv:
         time_step = self._env.step(action)
         return (self._obs() if render else None), float(time_step.reward or 0.0), False, {}
 
+    @property
+    def physics(self) -> Any:
+        """The dm_control physics (MuJoCo model and data)."""
+        return self._env.physics
+
     def random_state(self) -> np.random.RandomState:
         """The task's random generator (initial states), for checkpointing."""
         return self._env.task.random

@@ -32,7 +32,7 @@ class ConvEncoder(nn.Module):
         channels = [3, depth, 2 * depth, 4 * depth, 8 * depth]
         layers: list[nn.Module] = []
         for cin, cout in zip(channels[:-1], channels[1:]):
-            layers += [nn.Conv2d(cin, cout, 4, stride=2), nn.ReLU()]
+            layers += [nn.Conv2d(cin, cout, 4, stride=2), nn.ReLU(inplace=True)]
         self.net = nn.Sequential(*layers)
         self.embed_size = 32 * depth
 
@@ -51,9 +51,9 @@ class ConvDecoder(nn.Module):
         super().__init__()
         self.linear = nn.Linear(feat_size, 32 * depth)
         self.net = nn.Sequential(
-            nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2), nn.ReLU(),
-            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(),
-            nn.ConvTranspose2d(2 * depth, depth, 6, stride=2), nn.ReLU(),
+            nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2), nn.ReLU(inplace=True),
+            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(inplace=True),
+            nn.ConvTranspose2d(2 * depth, depth, 6, stride=2), nn.ReLU(inplace=True),
             nn.ConvTranspose2d(depth, 3, 6, stride=2))
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:

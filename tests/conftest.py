@@ -1,0 +1,43 @@
+"""Shared fixtures: small configs and synthetic replay batches."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dreamer import config as configuration
+
+
+def debug_config(variant: str = "gru", **overrides):
+    return configuration.compose(["defaults", "debug"], variant, overrides)
+
+
+@pytest.fixture
+def make_config():
+    return debug_config
+
+
+def random_batch(config, action_dim: int = 2, seed: int = 0) -> dict[str, torch.Tensor]:
+    """A replay-like batch: image uint8 [B, T, 3, 64, 64], action [B, T, A], reward [B, T]."""
+    g = torch.Generator().manual_seed(seed)
+    B, T = config.batch_size, config.batch_length
+    return {"image": torch.randint(0, 256, (B, T, 3, 64, 64), dtype=torch.uint8, generator=g),
+            "action": torch.rand(B, T, action_dim, generator=g) * 2 - 1,
+            "reward": torch.rand(B, T, generator=g)}
+
+
+@pytest.fixture
+def batch_for():
+    return random_batch
+
+
+def random_episode(length: int, action_dim: int = 2, seed: int = 0) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return {"image": rng.integers(0, 256, (length + 1, 3, 64, 64), dtype=np.uint8),
+            "action": rng.uniform(-1, 1, (length + 1, action_dim)).astype(np.float32),
+            "reward": rng.uniform(0, 1, length + 1).astype(np.float32)}
+
+
+@pytest.fixture
+def episode_for():
+    return random_episode

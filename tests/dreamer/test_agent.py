@@ -1,0 +1,59 @@
+import copy
+
+import pytest
+import torch
+
+from dreamer.agent import Dreamer
+
+
+@pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "ode_bird"])
+def test_update_changes_all_networks_and_is_finite(variant, make_config, batch_for):
+    config = make_config(variant)
+    torch.manual_seed(0)
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    before = copy.deepcopy(agent.state_dict())
+    metrics = agent.update(batch_for(config))
+    assert all(torch.isfinite(v).all() for v in metrics.values()), metrics
+    after = agent.state_dict()
+    for prefix in ("world_model.encoder", "world_model.rssm", "world_model.decoder",
+                   "behavior.actor", "behavior.value"):
+        changed = [k for k in after if k.startswith(prefix) and not torch.equal(after[k], before[k])]
+        assert changed, f"{prefix} did not change"
+
+
+def test_nonfinite_update_is_skipped(make_config, batch_for):
+    config = make_config()
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    batch = batch_for(config)
+    batch["reward"][0, 0] = float("nan")
+    before = copy.deepcopy(agent.state_dict())
+    agent.update(batch)
+    assert agent.nonfinite_updates == 1
+    assert all(torch.equal(v, before[k]) for k, v in agent.state_dict().items())
+    agent.update(batch_for(config))
+    assert agent.nonfinite_updates == 0
+
+
+def test_act_explore_and_mode(make_config):
+    config = make_config()
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    image = torch.randint(0, 256, (3, 3, 64, 64), dtype=torch.uint8)
+    action, state = agent.act(image, None, explore=True)
+    assert action.shape == (3, 2) and action.abs().max() <= 1
+    mode, (latent, previous) = agent.act(image, state, explore=False)
+    assert mode.shape == (3, 2) and mode.abs().max() < 1
+    assert torch.equal(previous, mode) and latent.deter.shape == (3, config.deter)
+
+
+def test_bf16_update_is_finite_and_close_to_fp32(make_config, batch_for):
+    losses = {}
+    for precision in ("32", "bf16"):
+        config = make_config(precision=precision)
+        torch.manual_seed(0)
+        agent = Dreamer(config, 2, torch.device("cpu"))
+        torch.manual_seed(1)
+        metrics = agent.update(batch_for(config))
+        assert all(torch.isfinite(v).all() for v in metrics.values())
+        losses[precision] = metrics
+    for name in ("model_loss", "image_loss", "kl"):
+        torch.testing.assert_close(losses["bf16"][name], losses["32"][name], rtol=0.02, atol=0.05)

@@ -1,0 +1,46 @@
+import torch
+
+from dreamer.agent import Dreamer
+from dreamer.behavior import imagine_ahead, lambda_return
+
+
+def test_lambda_return_hand_example():
+    # R_1 = 2 + 0.5 (0.5 * 30 + 0.5 * 30) = 17; R_0 = 1 + 0.5 (0.5 * 20 + 0.5 * 17) = 10.25
+    reward = torch.tensor([1.0, 2.0])
+    value = torch.tensor([10.0, 20.0])
+    discount = torch.tensor([0.5, 0.5])
+    returns = lambda_return(reward, value, discount, torch.tensor(30.0), 0.5)
+    torch.testing.assert_close(returns, torch.tensor([10.25, 17.0]))
+
+
+def test_lambda_return_limits():
+    reward, value = torch.tensor([[1.0], [2.0], [3.0]]), torch.tensor([[4.0], [5.0], [6.0]])
+    discount, bootstrap = torch.full((3, 1), 0.9), torch.tensor([7.0])
+    monte_carlo = lambda_return(reward, value, discount, bootstrap, 1.0)
+    torch.testing.assert_close(monte_carlo[0], torch.tensor([1 + 0.9 * 2 + 0.81 * 3 + 0.729 * 7]))
+    td0 = lambda_return(reward, value, discount, bootstrap, 0.0)
+    torch.testing.assert_close(td0[:, 0], torch.tensor([1 + 0.9 * 5, 2 + 0.9 * 6, 3 + 0.9 * 7]))
+
+
+def test_imagine_ahead_shapes(make_config):
+    config = make_config()
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    rssm = agent.world_model.rssm
+    start = rssm.initial(6)
+    states, log_probs = imagine_ahead(rssm, agent.behavior.actor, start, config.horizon)
+    assert states.deter.shape == (config.horizon, 6, config.deter)
+    assert log_probs.shape == (config.horizon, 6)
+
+
+def test_actor_gets_gradient_through_dynamics_and_value_only_from_its_loss(make_config, batch_for):
+    config = make_config()
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    _, post, _ = agent.world_model.loss(batch_for(config))
+    actor_loss, value_loss, metrics = agent.behavior.losses(
+        post.detach(), agent.world_model.rssm, agent.world_model.reward)
+    actor_grads = torch.autograd.grad(actor_loss, agent.actor_params, retain_graph=True)
+    assert all(torch.isfinite(g).all() for g in actor_grads)
+    assert sum(g.abs().sum() for g in actor_grads) > 0
+    value_grads = torch.autograd.grad(value_loss, agent.value_params, retain_graph=True)
+    assert sum(g.abs().sum() for g in value_grads) > 0
+    assert {"actor_loss", "value_loss", "imag_return", "action_ent"} <= set(metrics)

@@ -1,0 +1,50 @@
+import math
+
+import torch
+
+from models import ActionHead, ConvDecoder, ConvEncoder, DenseHead, TanhNormal
+
+
+def test_encoder_decoder_shapes():
+    encoder, decoder = ConvEncoder(32), ConvDecoder(230, 32)
+    image = torch.rand(2, 3, 3, 64, 64) - 0.5
+    embed = encoder(image)
+    assert embed.shape == (2, 3, 1024)
+    assert decoder(torch.randn(2, 3, 230)).shape == (2, 3, 3, 64, 64)
+
+
+def test_channels_last_gives_same_result():
+    torch.manual_seed(0)
+    encoder = ConvEncoder(8)
+    image = torch.rand(4, 3, 64, 64)
+    expected = encoder(image)
+    encoder.to(memory_format=torch.channels_last)
+    torch.testing.assert_close(encoder(image), expected, rtol=1e-4, atol=1e-5)
+
+
+def test_dense_head_shape():
+    assert DenseHead(10, 16, 3)(torch.randn(5, 7, 10)).shape == (5, 7)
+
+
+def test_action_head_initial_std_and_bounds():
+    head = ActionHead(10, 3, 16, 2, init_std=5.0, min_std=1e-4, mean_scale=5.0)
+    torch.nn.init.zeros_(head.net[-1].weight)
+    torch.nn.init.zeros_(head.net[-1].bias)
+    dist = head(torch.randn(6, 10))
+    torch.testing.assert_close(dist.std, torch.full((6, 3), 5.0 + 1e-4))
+    action, log_prob = dist.rsample()
+    assert action.shape == (6, 3) and log_prob.shape == (6,)
+    assert action.abs().max() <= 1.0
+    assert torch.equal(dist.mode(), torch.zeros(6, 3))
+
+
+def test_tanh_normal_log_prob_matches_change_of_variables():
+    torch.manual_seed(0)
+    mean, std = torch.tensor([[0.3, -0.2]]), torch.tensor([[0.5, 1.2]])
+    dist = TanhNormal(mean, std)
+    action, log_prob = dist.rsample()
+    raw = torch.atanh(action)
+    base = torch.distributions.Normal(mean, std).log_prob(raw)
+    expected = (base - torch.log(1 - action.square())).sum(-1)
+    torch.testing.assert_close(log_prob, expected, rtol=1e-4, atol=1e-4)
+    assert math.isfinite(dist.entropy().item())

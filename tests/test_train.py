@@ -1,0 +1,93 @@
+"""train.py end to end on a real pixel task (debug preset), and its argument errors."""
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import torch
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def train(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, **(env or {})})
+
+
+def scalars(logdir: pathlib.Path) -> EventAccumulator:
+    events = EventAccumulator(str(logdir), size_guidance={"scalars": 0, "images": 0})
+    events.Reload()
+    return events
+
+
+@pytest.mark.parametrize("variant", ["gru"])
+def test_debug_run_writes_everything_and_resumes(tmp_path, variant):
+    logdir = tmp_path / "run"
+    first = train("--configs", "defaults", "debug", "--variant", variant, "--steps", "400",
+                  "--logdir", str(logdir))
+    assert first.returncode == 0, first.stderr
+    assert "step      400/400" in first.stdout
+    for name in ("config.yaml", "checkpoint.pt", "metrics.jsonl"):
+        assert (logdir / name).exists(), name
+    assert len(list((logdir / "replay").glob("*.npz"))) == 2  # 2 episodes of 200 env steps
+    rows = [json.loads(line) for line in (logdir / "metrics.jsonl").read_text().splitlines()]
+    assert any("eval_return" in row for row in rows)
+    assert any("model_loss" in row and "actor_loss" in row for row in rows)
+    events = scalars(logdir)
+    tags = set(events.Tags()["scalars"])
+    for tag in ("model_loss", "image_loss", "reward_loss", "kl", "prior_ent", "post_ent",
+                "model_grad_norm", "actor_loss", "value_loss", "action_ent", "train_return",
+                "eval_return", "fps", "updates_per_second"):
+        assert tag in tags, tag
+    assert {"openloop", "eval_policy"} <= set(events.Tags()["images"])
+    saved = torch.load(logdir / "checkpoint.pt", weights_only=True)
+    assert saved["step"] == 400 and saved["counters"]["updates"] == 6
+
+    second = train("--configs", "defaults", "debug", "--variant", variant, "--steps", "600",
+                   "--logdir", str(logdir))
+    assert second.returncode == 0, second.stderr
+    assert "resuming" in second.stdout and "at env step 400" in second.stdout
+    assert "step      600/600" in second.stdout
+    assert len(list((logdir / "replay").glob("*.npz"))) == 3  # no second prefill
+    saved = torch.load(logdir / "checkpoint.pt", weights_only=True)
+    assert saved["step"] == 600 and saved["counters"]["updates"] == 10
+    optimizer_steps = saved["agent"]["optimizers"]["model"]["state"][0]["step"]
+    assert int(optimizer_steps) == 10  # Adam continued, not reset
+    steps = [s.step for s in scalars(logdir).Scalars("eval_return")]
+    assert steps == sorted(set(steps)) and steps[-1] == 600
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--task", "dmc_walker_wlk"], "unknown task 'dmc_walker_wlk'"),
+    (["--variant", "odee"], "unknown variant 'odee'"),
+    (["--bach_size", "3"], "did you mean 'batch_size'"),
+    (["--batch_size", "x"], "expected int"),
+    (["--configs", "defaults", "nope"], "unknown config block 'nope'"),
+    (["--steps", "-1"], "steps=-1 must be > 0"),
+])
+def test_argument_errors_exit_2_without_writing(tmp_path, args, message):
+    logdir = tmp_path / "run"
+    result = train("--configs", "defaults", "debug", "--logdir", str(logdir), *args)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not logdir.exists()
+
+
+def test_missing_gl_backend_exits_2_without_writing(tmp_path):
+    result = train("--configs", "defaults", "debug", "--logdir", str(tmp_path / "run"),
+                   env={"MUJOCO_GL": "invalid"})
+    assert result.returncode == 2 and "MUJOCO_GL" in result.stderr and "osmesa" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "run").exists()
+
+
+def test_help_lists_tasks_variants_and_blocks():
+    result = train("--help")
+    assert result.returncode == 0
+    for name in ("dmc_walker_walk", "ode_hamiltonian", "ode_bird", "bird", "cpu", "debug"):
+        assert name in result.stdout
