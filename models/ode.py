@@ -59,14 +59,14 @@ class HamiltonianField(nn.Module):
         self.damping = nn.Parameter(torch.full((dof,), -3.0)) if damping else None
 
     def forward(self, h: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        create_graph = torch.is_grad_enabled()  # no second-order graph when acting
-        with torch.enable_grad():
-            u = h if h.requires_grad else h.detach().requires_grad_(True)
-            grad = torch.autograd.grad(self.energy(u).float().sum(), u,
+        create_graph = torch.is_grad_enabled() and h.requires_grad  # else: acting, or the
+        with torch.enable_grad():  # adjoint's forward pass, where no graph is kept
+            u = h if create_graph else h.detach().requires_grad_(True)
+            grad = torch.autograd.grad(self.energy(u).sum(), u,
                                        create_graph=create_graph)[0]
         dh_dq, dh_dp = grad.chunk(2, -1)
         q = h[..., :h.shape[-1] // 2]
-        dp = -dh_dq + self.force(torch.cat([q, x], -1)).float()
+        dp = -dh_dq + self.force(torch.cat([q, x], -1)).to(h.dtype)
         if self.damping is not None:
             dp = dp - F.softplus(self.damping) * dh_dp
         return torch.cat([dh_dp, dp], -1)
@@ -126,7 +126,7 @@ class ODECell(DeterministicCell):
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         start = time.perf_counter()
-        y0 = torch.cat([h.float(), x.float()], -1)
+        y0 = torch.cat([h, x.to(h.dtype)], -1)  # x may be bf16 under autocast
         y = self.integrate(self.dynamics, y0, self.times, **self.solver)[-1]
         self._calls += 1
         self._seconds += time.perf_counter() - start

@@ -25,7 +25,7 @@ def scalars(logdir: pathlib.Path) -> EventAccumulator:
     return events
 
 
-@pytest.mark.parametrize("variant", ["gru"])
+@pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "ode_bird"])
 def test_debug_run_writes_everything_and_resumes(tmp_path, variant):
     logdir = tmp_path / "run"
     first = train("--configs", "defaults", "debug", "--variant", variant, "--steps", "400",
@@ -44,6 +44,8 @@ def test_debug_run_writes_everything_and_resumes(tmp_path, variant):
                 "model_grad_norm", "actor_loss", "value_loss", "action_ent", "train_return",
                 "eval_return", "fps", "updates_per_second"):
         assert tag in tags, tag
+    if variant.startswith("ode"):
+        assert {"ode_nfe", "ode_ms"} <= tags  # solver cost per RSSM step
     assert {"openloop", "eval_policy"} <= set(events.Tags()["images"])
     saved = torch.load(logdir / "checkpoint.pt", weights_only=True)
     assert saved["step"] == 400 and saved["counters"]["updates"] == 6
