@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
 
-.PHONY: install train test bench tensorboard clean
+.PHONY: install train test bench tensorboard smoke-sweep smoke-study clean
 
 install: $(VENV)/.installed
 
@@ -25,6 +25,18 @@ test: install
 
 bench: install
 	$(PY) bench/bench.py
+
+# Table-1 protocol in miniature: debug preset, 2 variants x 2 seeds, then the report.
+smoke-sweep: install
+	$(PY) -m dreamer.sweep --tasks dmc_cartpole_balance --variants gru ode --seeds 0 1 \
+		--steps 600 --configs defaults debug --root runs/smoke_sweep --jobs 2
+	$(PY) -m dreamer.report runs/smoke_sweep --out results/smoke_sweep
+
+# World-model study in miniature: 3 cells x 2 data sizes x 2 seeds, tiny networks.
+smoke-study: install
+	$(PY) -m dreamer.wmstudy --task dmc_pendulum_swingup --cells gru ode ode_hamiltonian \
+		--train-episodes 2 4 --test-episodes 2 --seeds 0 1 --updates 30 \
+		--configs defaults debug --out results/smoke_study
 
 tensorboard: install
 	$(PY) -m tensorboard.main --logdir runs --host localhost --port 6006

@@ -64,14 +64,18 @@ def main(argv: list[str] | None = None) -> int:
         check_task(config.task)
         logdir = pathlib.Path(args.logdir or f"runs/{config.task}_{config.variant}_s{config.seed}")
         check_resume(logdir, config, args.allow_config_change)
-        from dreamer.trainer import Trainer
+        from dreamer.trainer import NonFiniteError, Trainer
         trainer = Trainer(config, logdir)
     except (configuration.ConfigError, RenderingError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     if trainer.resumed_from is not None:
         print(f"resuming {logdir} at env step {trainer.resumed_from}", flush=True)
-    trainer.run()
+    try:
+        trainer.run()
+    except NonFiniteError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
     print(f"done: {logdir} ({trainer.step} env steps, {trainer.counters['updates']} updates)")
     return 0
 

@@ -120,9 +120,11 @@ class Dreamer(nn.Module):
     def training_state(self) -> dict[str, Any]:
         """Networks and optimiser states, for a checkpoint."""
         return {"networks": self.state_dict(),
-                "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()}}
+                "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
+                "nonfinite_updates": self.nonfinite_updates}
 
     def load_training_state(self, state: dict[str, Any]) -> None:
         self.load_state_dict(state["networks"])
         for name, optimizer in self.optimizers.items():
             optimizer.load_state_dict(state["optimizers"][name])
+        self.nonfinite_updates = state["nonfinite_updates"]

@@ -61,6 +61,8 @@ class Replay:
         self.ram_used = 0
         self.total_episodes = 0
         self.total_steps = 0
+        for partial in self.directory.glob("*.npz.tmp"):  # a write cut off by a crash
+            partial.unlink()
         for path in sorted(self.directory.glob("*.npz")):
             episode = load_episode(path)
             if episode is not None:
@@ -82,18 +84,24 @@ class Replay:
 
     def sample(self, batch: int, length: int, rng: np.random.Generator,
                window: int | None = None) -> dict[str, np.ndarray]:
-        """`batch` chunks of `length` consecutive entries: dict of [batch, length, ...].
+        """`batch` chunks of `length` steps from the newest `window` episodes in RAM (all if
+        None); see `sample_chunks`."""
+        return sample_chunks(list(self.episodes)[-(window or 0):], batch, length, rng)
 
-        Episodes are drawn uniformly among the newest `window` in RAM (all if None), then a
-        start uniformly within the episode; only the chunks are copied.
-        """
-        episodes = [e for e in list(self.episodes)[-(window or 0):] if len(e["reward"]) >= length]
-        if not episodes:
-            raise ValueError(f"no episode in replay holds {length} steps")
-        picks = rng.integers(0, len(episodes), batch)
-        chunks = []
-        for pick in picks:
-            episode = episodes[pick]
-            start = rng.integers(0, len(episode["reward"]) - length + 1)
-            chunks.append({k: v[start:start + length] for k, v in episode.items()})
-        return {key: np.stack([c[key] for c in chunks]) for key in chunks[0]}
+
+def sample_chunks(episodes: list[dict[str, np.ndarray]], batch: int, length: int,
+                  rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """`batch` chunks of `length` consecutive entries: dict of [batch, length, ...].
+
+    Episodes are drawn uniformly among those at least `length` long, then a start uniformly
+    within the episode; only the chunks are copied.
+    """
+    episodes = [e for e in episodes if len(e["reward"]) >= length]
+    if not episodes:
+        raise ValueError(f"no episode in replay holds {length} steps")
+    chunks = []
+    for pick in rng.integers(0, len(episodes), batch):
+        episode = episodes[pick]
+        start = rng.integers(0, len(episode["reward"]) - length + 1)
+        chunks.append({k: v[start:start + length] for k, v in episode.items()})
+    return {key: np.stack([c[key] for c in chunks]) for key in chunks[0]}

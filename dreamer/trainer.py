@@ -7,6 +7,7 @@ checkpoint older than the replay catches up instead of losing work).
 """
 from __future__ import annotations
 
+import json
 import pathlib
 import time
 from typing import Any, Callable
@@ -101,6 +102,10 @@ class Trainer:
             self.evaluate()
         self.save()
         self.logger.close()
+        done = self.logdir / "done.json"  # tells sweeps that this run is finished
+        done.with_name("done.json.tmp").write_text(
+            json.dumps({"step": self.step, "updates": self.counters["updates"]}))
+        done.with_name("done.json.tmp").replace(done)
 
     def collect(self, policy: Policy) -> None:
         start = time.time()

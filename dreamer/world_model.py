@@ -50,22 +50,24 @@ class WorldModel(nn.Module):
         return loss, post, {k: v.detach() for k, v in metrics.items()}
 
     @torch.no_grad()
-    def open_loop(self, batch: dict[str, torch.Tensor], context: int = 5) -> torch.Tensor:
-        """Truth / model / error video: uint8 [T, 3, 3 * 64, B * 64] for B sequences.
-
-        The model filters the first `context` frames, then predicts the rest open-loop
-        from the batch's actions.
-        """
-        image = preprocess(batch["image"])
-        embed = self.encoder(image[:, :context])
+    def predict(self, batch: dict[str, torch.Tensor], context: int = 5
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Filter the first `context` frames, then predict the rest open-loop from the
+        batch's actions. Returns images [B, T, 3, 64, 64] in [-0.5, 0.5] (reconstructions,
+        then predictions) and rewards [B, T], fp32."""
+        embed = self.encoder(preprocess(batch["image"][:, :context]))
         post, _ = self.rssm.observe(embed, batch["action"][:, :context])
-        last = post.map(lambda x: x[:, -1])
-        prior = self.rssm.imagine(batch["action"][:, context:], last)
-        recon = self.decoder(self.rssm.feat(post)).float()
-        openl = self.decoder(self.rssm.feat(prior)).float()
-        model = torch.cat([recon, openl], 1)
-        error = (model - image + 1.0) / 2.0
-        video = torch.cat([image, model, error - 0.5], 3)  # stack rows along height
+        prior = self.rssm.imagine(batch["action"][:, context:], post.map(lambda x: x[:, -1]))
+        feat = torch.cat([self.rssm.feat(post), self.rssm.feat(prior)], 1)
+        return self.decoder(feat).float(), self.reward(feat).float()
+
+    @torch.no_grad()
+    def open_loop(self, batch: dict[str, torch.Tensor], context: int = 5) -> torch.Tensor:
+        """Truth / model / error video: uint8 [T, 3, 3 * 64, B * 64] for B sequences."""
+        image = preprocess(batch["image"])
+        model, _ = self.predict(batch, context)
+        error = (model - image) / 2.0
+        video = torch.cat([image, model, error], 3)  # rows: truth, model, error
         video = ((video + 0.5).clamp(0, 1) * 255).to(torch.uint8)
         return video.permute(1, 2, 3, 0, 4).reshape(*video.shape[1:4], -1)
 

@@ -57,3 +57,17 @@ def test_bf16_update_is_finite_and_close_to_fp32(make_config, batch_for):
         losses[precision] = metrics
     for name in ("model_loss", "image_loss", "kl"):
         torch.testing.assert_close(losses["bf16"][name], losses["32"][name], rtol=0.02, atol=0.05)
+
+
+def test_open_loop_prediction_and_video_shapes(make_config, batch_for):
+    config = make_config()
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    batch = batch_for(config)
+    images, rewards = agent.world_model.predict(batch, context=3)
+    assert images.shape == (config.batch_size, config.batch_length, 3, 64, 64)
+    assert rewards.shape == (config.batch_size, config.batch_length)
+    video = agent.world_model.open_loop(batch, context=3)
+    assert video.shape == (config.batch_length, 3, 3 * 64, config.batch_size * 64)
+    assert video.dtype == torch.uint8
+    truth = batch["image"][0].numpy()
+    assert (video[:, :, :64, :64].numpy() - truth.astype(int)).__abs__().max() <= 1

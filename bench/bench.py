@@ -1,0 +1,226 @@
+"""`make bench`: update time per variant, preset and precision, against the machine's peak.
+
+Everything is measured in one process on the current machine, side by side, and reported
+as ratios (absolute times on a shared machine drift). Prints a table and writes JSON
+(default `bench/results.json`). Runs on CUDA when available, else CPU.
+
+    python bench/bench.py [--reps 3] [--quick] [--out bench/results.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import resource
+import statistics
+import sys
+import time
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from dreamer import config as configuration  # noqa: E402
+from dreamer.agent import Dreamer  # noqa: E402
+from dreamer.trainer import run_episode  # noqa: E402
+from envs import DMCEnv, make_env  # noqa: E402
+
+PRECISIONS = {"fp32": "32", "bf16": "bf16"}
+ACTION_DIM = 6  # walker
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def median_seconds(fn: Callable[[], Any], reps: int, device: torch.device) -> float:
+    fn()  # warm-up (allocations, oneDNN kernel selection)
+    times = []
+    for _ in range(reps):
+        sync(device)
+        start = time.perf_counter()
+        fn()
+        sync(device)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def matmul_peak(dtype: torch.dtype, device: torch.device, size: int = 2048) -> float:
+    """Measured TFLOP/s of a square matmul in `dtype`."""
+    a = torch.randn(size, size, device=device, dtype=dtype)
+    b = torch.randn(size, size, device=device, dtype=dtype)
+    reps = 10 if device.type == "cpu" else 200
+    seconds = median_seconds(lambda: [a @ b for _ in range(reps)], 3, device) / reps
+    return 2 * size ** 3 / seconds / 1e12
+
+
+def synthetic_batch(config: Any, device: torch.device) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    B, T = config.batch_size, config.batch_length
+    batch = {"image": torch.randint(0, 256, (B, T, 3, 64, 64), dtype=torch.uint8, generator=g),
+             "action": torch.rand(B, T, ACTION_DIM, generator=g) * 2 - 1,
+             "reward": torch.rand(B, T, generator=g)}
+    return {k: v.to(device) for k, v in batch.items()}
+
+
+def bench_update(preset: str, variant: str, precision: str, overrides: dict[str, Any],
+                 reps: int, device: torch.device) -> dict[str, float]:
+    """Median seconds of a full update and of its world-model part; world-model FLOPs."""
+    config = configuration.compose(["defaults", preset] if preset != "defaults" else ["defaults"],
+                                   variant, {"precision": PRECISIONS[precision], **overrides})
+    torch.manual_seed(0)
+    agent = Dreamer(config, ACTION_DIM, device)
+    batch = synthetic_batch(config, device)
+
+    def world_model_step() -> None:
+        agent.optimizers["model"].zero_grad(set_to_none=True)
+        with agent.autocast():
+            loss, _, _ = agent.world_model.loss(batch)
+        loss.backward()
+        agent.optimizers["model"].step()
+
+    total = median_seconds(lambda: agent.update(batch), reps, device)
+    world_model = median_seconds(world_model_step, reps, device)
+    with FlopCounterMode(display=False) as counter:
+        world_model_step()
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats()
+        agent.update(batch)
+    memory = (torch.cuda.max_memory_allocated() if device.type == "cuda"
+              else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+    return {"update": total, "world_model": world_model,
+            "behavior": max(total - world_model, 0.0),
+            "world_model_flops": float(counter.get_total_flops()),
+            "peak_memory_mb": memory / 2 ** 20}
+
+
+def env_fps(quality: str, frames: int) -> float:
+    """Rendered frames per second of walker at 64x64 (one physics step per frame)."""
+    env = DMCEnv("dmc_walker_walk", 64, seed=0, render_quality=quality)
+    env.reset()
+    action = np.zeros(env.action_dim, np.float32)
+    start = time.perf_counter()
+    for _ in range(frames):
+        env.step(action)
+    return frames / (time.perf_counter() - start)
+
+
+def collection_rate(device: torch.device, episodes: int = 1) -> float:
+    """Env steps/s of the training loop's collection: the agent acting on walker, `cpu`
+    preset networks, fast rendering, action repeat 2."""
+    config = configuration.compose(["defaults", "cpu"], "gru",
+                                   {"task": "dmc_walker_walk", "render_quality": "fast"})
+    env = make_env(config, seed=0)
+    agent = Dreamer(config, env.action_dim, device)
+
+    def policy(image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+        action, state = agent.act(torch.from_numpy(image)[None].to(device), state, True)
+        return action[0].float().cpu().numpy(), state
+
+    run_episode(env, policy)
+    start = time.perf_counter()
+    steps = sum(len(run_episode(env, policy)["reward"]) - 1 for _ in range(episodes))
+    return steps * config.action_repeat / (time.perf_counter() - start)
+
+
+def pick(timings: dict, key: str) -> dict:
+    """{variant: {preset: {precision: entry[key]}}}."""
+    return {v: {p: {q: e[key] for q, e in by_q.items()} for p, by_q in by_p.items()}
+            for v, by_p in timings.items()}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reps", type=int, default=3, help="timed repetitions per entry")
+    parser.add_argument("--quick", action="store_true", help="cpu preset only, 1 rep")
+    parser.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    args = parser.parse_args()
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    reps = 1 if args.quick else args.reps
+    name = torch.cuda.get_device_name() if device.type == "cuda" else platform.processor() or "cpu"
+    print(f"device: {device} ({name}), torch {torch.__version__}, threads {torch.get_num_threads()}",
+          flush=True)
+    results: dict[str, Any] = {"device": f"{device} ({name})", "torch": torch.__version__,
+                               "threads": torch.get_num_threads()}
+    results["peak_tflops"] = {"fp32": matmul_peak(torch.float32, device),
+                              "bf16": matmul_peak(torch.bfloat16, device)}
+    print(f"matmul peak: fp32 {results['peak_tflops']['fp32']:.2f} TFLOP/s, "
+          f"bf16 {results['peak_tflops']['bf16']:.2f} TFLOP/s", flush=True)
+
+    # (variant label, variant, overrides); the solver variants run at the cpu preset only.
+    main_variants = [("gru", "gru", {}), ("ode", "ode", {}), ("bird", "bird", {}),
+                     ("ode_bird", "ode_bird", {}), ("ode_hamiltonian", "ode_hamiltonian", {})]
+    solver_variants = [("ode_rk4_2", "ode", {"ode_steps": 2}),
+                       ("ode_rk4_4", "ode", {"ode_steps": 4}),
+                       ("ode_euler_1", "ode", {"ode_method": "euler"}),
+                       ("ode_dopri5", "ode", {"ode_method": "dopri5"})]
+    plan = [("cpu", main_variants + solver_variants)]
+    if not args.quick:
+        plan.append(("defaults", main_variants[:3]))
+    rows, timings = [], {}
+    for preset, variants in plan:
+        for label, variant, overrides in variants:
+            for precision in PRECISIONS:
+                entry = bench_update(preset, variant, precision, overrides, reps, device)
+                timings.setdefault(label, {}).setdefault(preset, {})[precision] = entry
+                print(f"  {preset:8s} {label:16s} {precision}: update {entry['update']:.3f} s "
+                      f"(world model {entry['world_model']:.3f} s)", flush=True)
+    for key in ("update", "world_model", "behavior"):
+        results[f"{key}_seconds"] = pick(timings, key)
+    results["ratio_to_gru"] = {v: {p: {q: s / results["update_seconds"]["gru"][p][q]
+                                       for q, s in by_q.items()}
+                                   for p, by_q in by_p.items()}
+                               for v, by_p in results["update_seconds"].items()}
+    results["bf16_speedup"] = {p: by_q["fp32"] / by_q["bf16"]
+                               for p, by_q in results["update_seconds"]["gru"].items()}
+    results["world_model_mfu"] = {
+        p: {q: e["world_model_flops"] / e["world_model"] / 1e12 / results["peak_tflops"][q]
+            for q, e in by_q.items()} for p, by_q in timings["gru"].items()}
+    results["world_model_tflops"] = {
+        p: {q: e["world_model_flops"] / e["world_model"] / 1e12 for q, e in by_q.items()}
+        for p, by_q in timings["gru"].items()}
+    results["peak_memory_mb"] = pick(timings, "peak_memory_mb")
+    frames = 200 if args.quick else 1000
+    results["env_fps"] = {q: env_fps(q, frames) for q in ("paper", "fast")}
+    results["fast_render_speedup"] = results["env_fps"]["fast"] / results["env_fps"]["paper"]
+    results["collect_env_steps_per_second"] = collection_rate(device)
+    print_table(results)
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps(results, indent=2))
+    tmp.replace(out)
+    print(f"wrote {out}")
+    return 0
+
+
+def print_table(results: dict[str, Any]) -> None:
+    print("\n| variant | preset | fp32 update (s) | bf16 update (s) | fp32 / gru | bf16 / gru |"
+          "\n|---|---|---|---|---|---|")
+    for variant, by_preset in results["update_seconds"].items():
+        for preset, seconds in by_preset.items():
+            ratio = results["ratio_to_gru"][variant][preset]
+            print(f"| {variant} | {preset} | {seconds['fp32']:.3f} | {seconds['bf16']:.3f} | "
+                  f"{ratio['fp32']:.2f} | {ratio['bf16']:.2f} |")
+    peak = results["peak_tflops"]
+    print(f"\nmatmul peak: fp32 {peak['fp32']:.2f}, bf16 {peak['bf16']:.2f} TFLOP/s")
+    for preset, speedup in results["bf16_speedup"].items():
+        mfu, tflops = results["world_model_mfu"][preset], results["world_model_tflops"][preset]
+        print(f"{preset}: bf16 speed-up {speedup:.2f}x; world-model update "
+              f"{tflops['fp32']:.2f} TFLOP/s fp32 ({100 * mfu['fp32']:.0f}% of peak), "
+              f"{tflops['bf16']:.2f} TFLOP/s bf16 ({100 * mfu['bf16']:.0f}% of peak)")
+    fps = results["env_fps"]
+    print(f"render (walker 64x64): paper {fps['paper']:.0f} frames/s, fast {fps['fast']:.0f} "
+          f"frames/s ({results['fast_render_speedup']:.1f}x)")
+    print(f"collection (agent acting, cpu preset, fast render): "
+          f"{results['collect_env_steps_per_second']:.0f} env steps/s")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

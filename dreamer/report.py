@@ -1,0 +1,172 @@
+"""Table-1 style report of a sweep: eval return at a step, mean +- std over seeds, and curves.
+
+    python -m dreamer.report runs/table1 --out results/ [--step 200000]
+
+Reads every run folder below the root (one with `config.yaml` and `metrics.jsonl`), takes
+each run's evaluation at `--step` (the last one at or before it, within one `eval_every`),
+and writes `table.md`, `table.csv` and `curves.png` to `--out`. std is over seeds (ddof 0).
+The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import pathlib
+import sys
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from dreamer import config as configuration
+from dreamer.logger import read_metrics
+
+PAPER = pathlib.Path(__file__).resolve().parent / "data" / "paper_table1.csv"
+VARIANT_NAMES = {"gru": "Dreamer", "ode": "NODA-Dreamer", "ode_hamiltonian": "NODA-Hamiltonian",
+                 "bird": "BIRD", "ode_bird": "NODA-BIRD"}
+
+
+@dataclass
+class RunCurve:
+    task: str
+    variant: str
+    seed: int
+    eval_every: int
+    steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    returns: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def at(self, step: int) -> float | None:
+        """The last eval return at or before `step`, if within one eval interval of it."""
+        index = np.searchsorted(self.steps, step, side="right") - 1
+        if index < 0 or step - self.steps[index] >= self.eval_every:
+            return None
+        return float(self.returns[index])
+
+
+def load_runs(root: pathlib.Path) -> list[RunCurve]:
+    runs = []
+    for path in sorted(root.rglob("config.yaml")):
+        config = configuration.load(path)
+        rows = [r for r in read_metrics(path.parent / "metrics.jsonl") if "eval_return" in r]
+        rows.sort(key=lambda r: r["step"])
+        runs.append(RunCurve(config["task"], config["variant"], config["seed"],
+                             config["eval_every"], np.array([r["step"] for r in rows]),
+                             np.array([r["eval_return"] for r in rows], dtype=float)))
+    return runs
+
+
+def summarise(runs: list[RunCurve], step: int) -> tuple[dict, list[str]]:
+    """{task: {variant: (mean, std, n)}} at `step`, and what was left out and why."""
+    values: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    left_out = []
+    for run in runs:
+        value = run.at(step)
+        if value is None:
+            last = int(run.steps[-1]) if len(run.steps) else None
+            left_out.append(f"{run.task}/{run.variant}/s{run.seed}: no eval at step {step} "
+                            f"(last eval: {last})")
+            continue
+        values[run.task][run.variant].append(value)
+    table = {task: {variant: (float(np.mean(v)), float(np.std(v)), len(v))
+                    for variant, v in by_variant.items()} for task, by_variant in values.items()}
+    return table, left_out
+
+
+def paper_values() -> dict[tuple[str, str], tuple[float, float]]:
+    with open(PAPER) as f:
+        return {(r["task"], r["variant"]): (float(r["mean"]), float(r["std"]))
+                for r in csv.DictReader(f)}
+
+
+def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
+    """table.csv (one row per task and variant) and table.md (variants x tasks, best bold)."""
+    tasks = sorted(table)
+    variants = sorted({v for by_variant in table.values() for v in by_variant},
+                      key=lambda v: list(VARIANT_NAMES).index(v) if v in VARIANT_NAMES else 99)
+    with open(out / "table.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["task", "variant", "step", "mean", "std", "seeds"])
+        for task in tasks:
+            for variant, (mean, std, n) in table[task].items():
+                writer.writerow([task, variant, step, f"{mean:.1f}", f"{std:.1f}", n])
+    lines = [f"Eval return at {step} env steps, mean ± std over seeds (n = seeds)", "",
+             "| variant | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
+    for variant in variants:
+        cells = []
+        for task in tasks:
+            if variant not in table[task]:
+                cells.append("–")
+                continue
+            mean, std, n = table[task][variant]
+            cell = f"{mean:.1f} ± {std:.1f} (n={n})"
+            best = max(m for m, _, _ in table[task].values())
+            cells.append(f"**{cell}**" if mean == best else cell)
+        lines.append(f"| {VARIANT_NAMES.get(variant, variant)} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    (out / "table.md").write_text(text)
+    return text
+
+
+def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
+    """One panel per task, one line per variant: mean over seeds with a std band."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({r.task for r in runs})
+    paper = paper_values()
+    figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.5), squeeze=False)
+    for axis, task in zip(axes[0], tasks):
+        by_variant: dict[str, list[RunCurve]] = defaultdict(list)
+        for run in runs:
+            if run.task == task and len(run.steps):
+                by_variant[run.variant].append(run)
+        for index, (variant, curves) in enumerate(sorted(by_variant.items())):
+            color = f"C{index}"
+            steps = np.unique(np.concatenate([c.steps for c in curves]))
+            stats = [[c.returns[c.steps == s][0] for c in curves if s in c.steps] for s in steps]
+            mean = np.array([np.mean(v) for v in stats])
+            std = np.array([np.std(v) for v in stats])
+            axis.plot(steps, mean, color=color, label=f"{VARIANT_NAMES.get(variant, variant)} "
+                                                      f"({len(curves)} seeds)")
+            axis.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2)
+            if (task, variant) in paper:
+                value, spread = paper[(task, variant)]
+                axis.errorbar([200_000], [value], yerr=[spread], color=color, marker="*",
+                              markersize=10, capsize=3, linestyle="none")
+        axis.set_title(task)
+        axis.set_xlabel("env steps")
+        axis.set_ylabel("eval return")
+        axis.legend(fontsize=7)
+    figure.suptitle("Eval return (stars: the NODA paper's Table 1 at 200k)", fontsize=9)
+    figure.tight_layout()
+    path = out / "curves.png"
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("root", type=pathlib.Path)
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
+    parser.add_argument("--step", type=int, default=None,
+                        help="env step of the table (default: the largest evaluated step)")
+    args = parser.parse_args(argv)
+    runs = load_runs(args.root)
+    if not runs:
+        print(f"error: no runs (config.yaml + metrics.jsonl) under {args.root}", file=sys.stderr)
+        return 2
+    step = args.step or int(max((r.steps[-1] for r in runs if len(r.steps)), default=0))
+    table, left_out = summarise(runs, step)
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(write_tables(table, step, args.out))
+    print(f"curves: {plot_curves(runs, args.out)}")
+    for line in left_out:
+        print(f"left out: {line}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,273 @@
+"""World-model study: offline dynamics learning from random-policy pixel episodes.
+
+    python -m dreamer.wmstudy --task dmc_pendulum_swingup --cells gru ode ode_hamiltonian \
+        --train-episodes 5 10 20 40 --seeds 0 1 2 --out results/wm/
+    ... --deter 16 32 64 128 200          # latent-size sweep (ode_hamiltonian: --dof K ...)
+    ... --transfer-from dmc_cartpole_balance --task dmc_cartpole_swingup   # transfer
+
+Only the world model (encoder, RSSM with the chosen cell, decoder, reward head) is trained,
+for `--updates` updates on the first N training episodes. It is evaluated on a test split
+collected with other seeds: open-loop image MSE (pixels in [0, 1], mean per frame) at
+horizons 1, 5, 15, 45 after 5 context frames, reward MSE over the predicted steps, the
+posterior KL, the parameter count and the training time. Writes results.csv, results.md and
+PNG plots to --out. Datasets are cached under --cache and reused.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import pathlib
+import sys
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from dreamer import config as configuration
+from dreamer.agent import resolve_device
+from dreamer.replay import load_episode, sample_chunks, save_episode
+from dreamer.trainer import run_episode
+from dreamer.world_model import WorldModel, preprocess
+from envs import make_env
+from models.rssm import gaussian_kl
+
+HORIZONS = (1, 5, 15, 45)
+CONTEXT = 5
+SPLIT_SEEDS = {"train": 100_000, "test": 200_000}  # disjoint env seeds per split
+
+
+def load_dataset(config: Any, cache: pathlib.Path, split: str, count: int) -> list[dict]:
+    """`count` random-policy episodes of the split, collected once and cached as .npz."""
+    folder = cache / f"{config.task}_t{config.time_limit}_r{config.action_repeat}" / split
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = sorted(folder.glob("*.npz"))
+    for index in range(len(paths), count):
+        seed = SPLIT_SEEDS[split] + index
+        env = make_env(config, seed)
+        rng = np.random.default_rng(seed)
+        policy = lambda image, state: (rng.uniform(-1, 1, env.action_dim).astype(np.float32), None)
+        save_episode(folder, index, run_episode(env, policy))
+    episodes = [load_episode(p) for p in sorted(folder.glob("*.npz"))[:count]]
+    return [e for e in episodes if e is not None]
+
+
+def to_device(batch: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: torch.from_numpy(v).to(device) for k, v in batch.items()}
+
+
+def eval_windows(episodes: list[dict], length: int) -> dict[str, np.ndarray]:
+    """Non-overlapping windows of `length` steps from every test episode: [W, length, ...]."""
+    chunks = [{k: v[s:s + length] for k, v in e.items()}
+              for e in episodes for s in range(0, len(e["reward"]) - length + 1, length)]
+    return {k: np.stack([c[k] for c in chunks]) for k in chunks[0]}
+
+
+def prediction_errors(pred_image: torch.Tensor, true_image: torch.Tensor,
+                      pred_reward: torch.Tensor, true_reward: torch.Tensor,
+                      context: int = CONTEXT, horizons: Sequence[int] = HORIZONS) -> dict[str, float]:
+    """Images [W, T, 3, 64, 64] in [-0.5, 0.5], rewards [W, T]; predictions start at `context`.
+
+    mse_h{h}: mean squared pixel error of the h-th predicted frame (pixels in [0, 1]);
+    reward_mse: over all predicted steps.
+    """
+    per_frame = (pred_image - true_image).square().mean((-3, -2, -1)).mean(0)  # [T]
+    out = {f"mse_h{h}": float(per_frame[context + h - 1]) for h in horizons}
+    out["reward_mse"] = float((pred_reward - true_reward)[:, context:].square().mean())
+    return out
+
+
+@torch.no_grad()
+def evaluate(model: WorldModel, windows: dict[str, torch.Tensor]) -> dict[str, float]:
+    pred_image, pred_reward = model.predict(windows, CONTEXT)
+    metrics = prediction_errors(pred_image, preprocess(windows["image"]), pred_reward,
+                                windows["reward"])
+    post, prior = model.rssm.observe(model.encoder(preprocess(windows["image"])), windows["action"])
+    metrics["kl"] = float(gaussian_kl(post, prior).mean())
+    return metrics
+
+
+def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int,
+                      device: torch.device, action_dim: int, init: WorldModel | None = None,
+                      parts: Sequence[str] = (), probe: Callable[[WorldModel, int], None] | None = None,
+                      probe_every: int = 0) -> tuple[WorldModel, float]:
+    """Train a fresh world model (optionally starting `parts` from `init`) for `updates`."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = WorldModel(config, action_dim).to(device)
+    for part in parts:  # e.g. "rssm.cell", "encoder"
+        model.get_submodule(part).load_state_dict(init.get_submodule(part).state_dict())
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.model_lr, eps=config.adam_eps)
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.precision == "bf16")
+    start = time.perf_counter()
+    for update in range(updates):
+        if probe and probe_every and update % probe_every == 0:
+            probe(model, update)
+        batch = to_device(sample_chunks(episodes, config.batch_size, config.batch_length, rng), device)
+        with autocast:
+            loss, _, _ = model.loss(batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        optimizer.step()
+    if probe:
+        probe(model, updates)
+    return model, time.perf_counter() - start
+
+
+def make_config(args: argparse.Namespace, cell: str, task: str, **overrides: Any) -> Any:
+    return configuration.compose(args.configs, cell, {"task": task, **overrides})
+
+
+def write_csv(rows: list[dict], path: pathlib.Path) -> None:
+    keys = list(dict.fromkeys(k for row in rows for k in row))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, keys)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def write_markdown(rows: list[dict], group: Sequence[str], path: pathlib.Path) -> str:
+    """Mean +- std over seeds per group, for each error metric."""
+    metrics = [m for m in [f"mse_h{h}" for h in HORIZONS] + ["reward_mse", "kl", "params",
+                                                            "train_seconds"] if m in rows[0]]
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[g] for g in group), []).append(row)
+    lines = ["| " + " | ".join(group) + " | seeds | " + " | ".join(metrics) + " |",
+             "|---" * (len(group) + 1 + len(metrics)) + "|"]
+    for key, members in groups.items():
+        cells = []
+        for metric in metrics:
+            values = np.array([m[metric] for m in members], dtype=float)
+            cells.append(f"{values.mean():.4g} ± {values.std():.2g}")
+        lines.append("| " + " | ".join(map(str, key)) + f" | {len(members)} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    path.write_text(text)
+    return text
+
+
+def plot_lines(rows: list[dict], x: str, y: str, line: str, path: pathlib.Path, title: str) -> None:
+    """Mean over seeds of `y` against `x`, one line per value of `line`, with a std band."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    figure, axis = plt.subplots(figsize=(5, 3.5))
+    for index, name in enumerate(dict.fromkeys(r[line] for r in rows)):
+        xs = sorted({r[x] for r in rows if r[line] == name})
+        values = [[r[y] for r in rows if r[line] == name and r[x] == v] for v in xs]
+        mean, std = np.array([np.mean(v) for v in values]), np.array([np.std(v) for v in values])
+        axis.plot(xs, mean, marker="o", color=f"C{index}", label=str(name))
+        axis.fill_between(xs, mean - std, mean + std, color=f"C{index}", alpha=0.2)
+    axis.set_xlabel(x)
+    axis.set_ylabel(y)
+    axis.set_title(title, fontsize=9)
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+
+
+def sweep_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
+    """One row per (cell, latent size, N, seed) on args.task."""
+    rows = []
+    base = make_config(args, "gru", args.task)
+    train = load_dataset(base, args.cache, "train", max(args.train_episodes))
+    windows = to_device(eval_windows(load_dataset(base, args.cache, "test", args.test_episodes),
+                                     CONTEXT + max(HORIZONS)), device)
+    action_dim = train[0]["action"].shape[-1]
+    sizes = [("deter", d) for d in args.deter] if args.deter else [("deter", base.deter)]
+    for cell in args.cells:
+        cell_sizes = [("ode_dof", k) for k in args.dof] if args.dof and cell == "ode_hamiltonian" else sizes
+        for key, size in cell_sizes:
+            config = make_config(args, cell, args.task, **{key: size})
+            for count in args.train_episodes:
+                for seed in args.seeds:
+                    model, seconds = train_world_model(config, train[:count], args.updates, seed,
+                                                       device, action_dim)
+                    row = {"task": args.task, "cell": cell, "latent": model.rssm.deter_size,
+                           "train_episodes": count, "seed": seed, **evaluate(model, windows),
+                           "params": sum(p.numel() for p in model.parameters()),
+                           "train_seconds": seconds}
+                    print(", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                    for k, v in row.items()), flush=True)
+                    rows.append(row)
+    return rows
+
+
+def transfer_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
+    """Error on task B over updates: from scratch vs starting from task A's parts."""
+    rows = []
+    for cell in args.cells:
+        source_config = make_config(args, cell, args.transfer_from)
+        target_config = make_config(args, cell, args.task)
+        source = load_dataset(source_config, args.cache, "train", max(args.train_episodes))
+        target = load_dataset(target_config, args.cache, "train", min(args.train_episodes))
+        windows = to_device(eval_windows(load_dataset(target_config, args.cache, "test",
+                                                      args.test_episodes), CONTEXT + max(HORIZONS)), device)
+        action_dim = target[0]["action"].shape[-1]
+        for seed in args.seeds:
+            pretrained, _ = train_world_model(source_config, source, args.updates, seed, device, action_dim)
+            for start, parts in (("scratch", ()), ("transfer", tuple(args.transfer_parts))):
+                def probe(model: WorldModel, update: int) -> None:
+                    rows.append({"cell": cell, "start": start, "seed": seed, "update": update,
+                                 **evaluate(model, windows)})
+                train_world_model(target_config, target, args.updates, seed, device, action_dim,
+                                  pretrained, parts, probe, max(1, args.updates // 5))
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="dmc_pendulum_swingup")
+    parser.add_argument("--cells", nargs="+", default=["gru", "ode", "ode_hamiltonian"],
+                        choices=("gru", "ode", "ode_hamiltonian"))
+    parser.add_argument("--train-episodes", nargs="+", type=int, default=[5, 10, 20, 40])
+    parser.add_argument("--test-episodes", type=int, default=5)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--updates", type=int, default=500)
+    parser.add_argument("--configs", nargs="+", default=["defaults", "cpu"])
+    parser.add_argument("--deter", nargs="+", type=int, default=[], help="latent-size sweep")
+    parser.add_argument("--dof", nargs="+", type=int, default=[], help="ode_hamiltonian: K values")
+    parser.add_argument("--transfer-from", default=None, help="source task of a transfer study")
+    parser.add_argument("--transfer-parts", nargs="+", default=["rssm.cell"],
+                        help="submodules copied from the source model (e.g. rssm.cell encoder)")
+    parser.add_argument("--cache", type=pathlib.Path, default=pathlib.Path("data/wm_cache"))
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/wm"))
+    parser.add_argument("--device", default="auto")
+    args = parser.parse_args(argv)
+    try:
+        device = resolve_device(args.device)
+        make_config(args, "gru", args.task)
+    except (configuration.ConfigError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.transfer_from:
+        rows = transfer_rows(args, device)
+        write_csv(rows, args.out / "transfer.csv")
+        for cell in args.cells:
+            cell_rows = [r for r in rows if r["cell"] == cell]
+            plot_lines(cell_rows, "update", "mse_h15", "start", args.out / f"transfer_{cell}.png",
+                       f"{args.transfer_from} -> {args.task}, {cell}: open-loop MSE at h=15")
+        print(write_markdown([r for r in rows if r["update"] == args.updates], ["cell", "start"],
+                             args.out / "transfer.md"))
+        return 0
+    rows = sweep_rows(args, device)
+    write_csv(rows, args.out / "results.csv")
+    group = ["cell", "latent", "train_episodes"]
+    print(write_markdown(rows, group, args.out / "results.md"))
+    plot_lines(rows, "train_episodes", "mse_h15", "cell", args.out / "error_vs_data.png",
+               f"{args.task}: open-loop MSE at h=15 vs training episodes")
+    horizon_rows = [{"cell": r["cell"], "seed": r["seed"], "horizon": h, "mse": r[f"mse_h{h}"]}
+                    for r in rows if r["train_episodes"] == max(args.train_episodes) for h in HORIZONS]
+    plot_lines(horizon_rows, "horizon", "mse", "cell", args.out / "error_vs_horizon.png",
+               f"{args.task}: open-loop MSE vs horizon ({max(args.train_episodes)} episodes)")
+    if len({r["latent"] for r in rows}) > 1:
+        plot_lines(rows, "latent", "mse_h15", "cell", args.out / "error_vs_latent.png",
+                   f"{args.task}: open-loop MSE at h=15 vs latent size")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

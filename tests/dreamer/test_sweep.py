@@ -1,0 +1,50 @@
+import json
+
+from dreamer import sweep
+from dreamer.replay import Replay
+
+
+def test_plan_and_skip_logic(tmp_path):
+    runs = sweep.plan(tmp_path, ["dmc_a_b", "dmc_c_d"], ["gru", "ode"], [0, 1])
+    assert len(runs) == 8 and runs[0].logdir == tmp_path / "dmc_a_b" / "gru" / "s0"
+    run = runs[0]
+    assert not sweep.is_finished(run, 100)
+    run.logdir.mkdir(parents=True)
+    (run.logdir / "done.json").write_text(json.dumps({"step": 50}))
+    assert not sweep.is_finished(run, 100)  # stopped early: resume it
+    (run.logdir / "done.json").write_text(json.dumps({"step": 100}))
+    assert sweep.is_finished(run, 100)
+    command = run.command(["defaults", "debug"], 100, ["--eval_episodes", "1"])
+    assert command[-2:] == ["--eval_episodes", "1"] and "--logdir" in command
+
+
+def tiny_sweep(root, backend_args):
+    return sweep.main(["--tasks", "dmc_cartpole_balance", "--variants", "gru",
+                       "--seeds", "0", "1", "--steps", "200", "--configs", "defaults", "debug",
+                       "--root", str(root), *backend_args])
+
+
+def check_completed(root):
+    for seed in (0, 1):
+        logdir = root / "dmc_cartpole_balance" / "gru" / f"s{seed}"
+        assert json.loads((logdir / "done.json").read_text())["step"] == 200
+        assert Replay(logdir / "replay", 1000).total_steps == 100
+
+
+def test_local_backend_completes_skips_and_resumes(tmp_path, capsys):
+    assert tiny_sweep(tmp_path, ["--jobs", "2"]) == 0
+    check_completed(tmp_path)
+    assert "2 to run" in capsys.readouterr().out
+    (tmp_path / "dmc_cartpole_balance" / "gru" / "s1" / "done.json").unlink()  # unfinished
+    assert tiny_sweep(tmp_path, ["--jobs", "2"]) == 0
+    assert "1 finished, 1 to run" in capsys.readouterr().out
+    check_completed(tmp_path)  # resumed in place: no second prefill
+
+
+def test_ray_backend_on_a_local_instance(tmp_path):
+    import ray  # installed by requirements.txt: CI exercises this backend
+    try:
+        assert tiny_sweep(tmp_path, ["--backend", "ray", "--cpus-per-run", "1"]) == 0
+    finally:
+        ray.shutdown()
+    check_completed(tmp_path)

@@ -1,0 +1,91 @@
+"""The training loop: schedule, resume equivalence, non-finite guard, bounded RAM, atomic writes."""
+import json
+
+import pytest
+import torch
+
+from dreamer import checkpoint
+from dreamer.config import compose
+from dreamer.logger import read_metrics
+from dreamer.trainer import NonFiniteError, Trainer, updates_due
+
+
+def config_for(**overrides):
+    return compose(["defaults", "debug"], "gru", overrides)
+
+
+def test_updates_due_schedule():
+    config = config_for(prefill=200, pretrain=5, train_every=100, train_steps=3)
+    assert [updates_due(config, s) for s in (0, 199, 200, 299, 300, 450)] == [0, 0, 5, 5, 8, 11]
+
+
+def test_resume_gives_the_same_losses_as_an_uninterrupted_run(tmp_path):
+    """Stop at a checkpoint (step 400), resume to 800: the rows after 400 match exactly."""
+    straight = Trainer(config_for(steps=800), tmp_path / "straight")
+    straight.run()
+    first = Trainer(config_for(steps=400), tmp_path / "resumed")
+    first.run()
+    second = Trainer(config_for(steps=800), tmp_path / "resumed")
+    assert second.resumed_from == 400
+    second.run()
+    rows = {name: [r for r in read_metrics(tmp_path / name / "metrics.jsonl") if r["step"] > 400]
+            for name in ("straight", "resumed")}
+    assert rows["straight"] and len(rows["straight"]) == len(rows["resumed"])
+    for a, b in zip(rows["straight"], rows["resumed"]):
+        for key in ("model_loss", "image_loss", "kl", "actor_loss", "value_loss", "eval_return"):
+            if key in a:
+                assert a[key] == b[key], (key, a["step"])
+
+
+def test_nonfinite_losses_stop_the_run_and_keep_the_checkpoint(tmp_path, monkeypatch):
+    trainer = Trainer(config_for(steps=400, max_nonfinite=3), tmp_path / "run")
+    trainer.run()
+    good = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    resumed = Trainer(config_for(steps=800, max_nonfinite=3), tmp_path / "run")
+    original = resumed.agent.world_model.loss
+
+    def poisoned(batch):
+        loss, post, metrics = original(batch)
+        return loss * float("nan"), post, metrics
+
+    monkeypatch.setattr(resumed.agent.world_model, "loss", poisoned)
+    with pytest.raises(NonFiniteError, match="3 consecutive updates had non-finite"):
+        resumed.run()
+    after = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    for key, value in good["agent"]["networks"].items():
+        assert torch.equal(after["agent"]["networks"][key], value)
+        assert torch.isfinite(value.float()).all()
+    assert all(torch.isfinite(p).all() for p in resumed.agent.parameters())
+
+
+def test_replay_ram_stays_bounded_over_a_run(tmp_path):
+    trainer = Trainer(config_for(steps=1200, replay_ram_steps=150), tmp_path / "run")
+    trainer.run()
+    assert trainer.replay.ram_used <= 150 and len(trainer.replay.episodes) == 1
+    assert len(list((tmp_path / "run" / "replay").glob("*.npz"))) == 6  # all on disk
+
+
+def test_interrupted_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch):
+    path = tmp_path / "checkpoint.pt"
+    checkpoint.save(path, {"step": 1, "weights": torch.ones(3)})
+
+    def crash(obj, f, *args, **kwargs):
+        with open(f, "wb") as handle:
+            handle.write(b"partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch, "save", crash)
+    with pytest.raises(KeyboardInterrupt):
+        checkpoint.save(path, {"step": 2, "weights": torch.zeros(3)})
+    assert checkpoint.load(path)["step"] == 1
+
+
+def test_metrics_file_drops_torn_and_future_rows_on_resume(tmp_path):
+    from dreamer.logger import Logger
+    path = tmp_path / "metrics.jsonl"
+    path.write_text(json.dumps({"step": 100, "a": 1}) + "\n" + json.dumps({"step": 300, "a": 2})
+                    + "\n" + '{"step": 400, "a"')
+    logger = Logger(tmp_path, step=300)
+    logger.scalars(300, {"a": 3.0})
+    logger.close()
+    assert read_metrics(path) == [{"step": 100, "a": 1}, {"step": 300, "a": 3.0}]

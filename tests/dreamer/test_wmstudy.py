@@ -1,0 +1,68 @@
+import csv
+
+import torch
+
+from dreamer import config as configuration
+from dreamer import wmstudy
+
+
+def debug_config():
+    return configuration.compose(["defaults", "debug"], "gru", {"task": "dmc_pendulum_swingup"})
+
+
+def test_dataset_cache_round_trip_and_split_separation(tmp_path):
+    config = debug_config()
+    train = wmstudy.load_dataset(config, tmp_path, "train", 2)
+    files = sorted(tmp_path.rglob("train/*.npz"))
+    stamps = [f.stat().st_mtime_ns for f in files]
+    again = wmstudy.load_dataset(config, tmp_path, "train", 2)  # reused, not recollected
+    assert [f.stat().st_mtime_ns for f in sorted(tmp_path.rglob("train/*.npz"))] == stamps
+    for a, b in zip(train, again):
+        assert (a["image"] == b["image"]).all()
+    test = wmstudy.load_dataset(config, tmp_path, "test", 2)
+    train_images = {e["image"].tobytes() for e in train}
+    assert not any(e["image"].tobytes() in train_images for e in test)  # no test episode in training
+    assert not any((e["image"][0] == t["image"][0]).all() for e in test for t in train)
+
+
+def test_prediction_errors_of_the_truth_are_zero_and_of_an_offset_known():
+    image = torch.rand(3, 50, 3, 64, 64) - 0.5
+    reward = torch.rand(3, 50)
+    zero = wmstudy.prediction_errors(image, image, reward, reward)
+    assert all(value == 0 for value in zero.values())
+    shifted = image.clone()
+    shifted[:, 5 + 15 - 1] += 0.1  # only the 15th predicted frame is off, by 0.1
+    errors = wmstudy.prediction_errors(shifted, image, reward + 0.5, reward)
+    assert abs(errors["mse_h15"] - 0.01) < 1e-6 and errors["mse_h1"] == 0
+    assert abs(errors["reward_mse"] - 0.25) < 1e-6
+
+
+def test_sweep_writes_one_row_per_cell_size_and_seed_and_plots(tmp_path):
+    code = wmstudy.main(["--task", "dmc_pendulum_swingup", "--cells", "gru", "ode",
+                         "--train-episodes", "1", "2", "--test-episodes", "1", "--seeds", "0", "1",
+                         "--updates", "2", "--configs", "defaults", "debug",
+                         "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out"),
+                         "--device", "cpu"])
+    assert code == 0
+    with open(tmp_path / "out" / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    keys = {(r["cell"], r["train_episodes"], r["seed"]) for r in rows}
+    assert len(rows) == len(keys) == 2 * 2 * 2
+    assert {"mse_h1", "mse_h5", "mse_h15", "mse_h45", "reward_mse", "kl", "params",
+            "train_seconds"} <= set(rows[0])
+    for name in ("error_vs_data.png", "error_vs_horizon.png", "results.md"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+
+
+def test_transfer_reports_scratch_and_transfer_curves(tmp_path):
+    code = wmstudy.main(["--task", "dmc_cartpole_swingup", "--transfer-from", "dmc_cartpole_balance",
+                         "--cells", "ode", "--train-episodes", "1", "--test-episodes", "1",
+                         "--seeds", "0", "--updates", "5", "--configs", "defaults", "debug",
+                         "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out"),
+                         "--device", "cpu"])
+    assert code == 0
+    with open(tmp_path / "out" / "transfer.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["start"] for r in rows} == {"scratch", "transfer"}
+    assert {int(r["update"]) for r in rows} == {0, 1, 2, 3, 4, 5}
+    assert (tmp_path / "out" / "transfer_ode.png").exists()
