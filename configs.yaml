@@ -55,7 +55,7 @@ defaults:
   ode_hidden: 200
   ode_layers: 2
   ode_act: elu              # elu | tanh | softplus
-  ode_dof: 0                # hamiltonian: K (deter = 2K); 0 keeps deter and uses K = deter / 2
+  ode_dof: 0                # K degrees of freedom: the ODE state is 2K = (q, p); 0 keeps deter
   ode_damping: false        # hamiltonian: learned non-negative damping
   # Behaviour (actor-critic in imagination)
   objective: dreamer        # dreamer | bird
@@ -81,13 +81,13 @@ defaults:
 
 # Smaller networks and batches: trains in about 15 minutes on a 2-core laptop CPU.
 cpu:
-  task: dmc_cartpole_balance
-  steps: 30000
+  task: dmc_walker_walk
+  steps: 25000
   precision: bf16
   render_quality: fast
-  prefill: 2000
+  prefill: 5000
   train_every: 1000
-  train_steps: 50
+  train_steps: 100
   pretrain: 100
   eval_every: 5000
   eval_episodes: 2

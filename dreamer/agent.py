@@ -127,4 +127,4 @@ class Dreamer(nn.Module):
         self.load_state_dict(state["networks"])
         for name, optimizer in self.optimizers.items():
             optimizer.load_state_dict(state["optimizers"][name])
-        self.nonfinite_updates = state["nonfinite_updates"]
+        self.nonfinite_updates = state.get("nonfinite_updates", 0)

@@ -14,6 +14,18 @@ from torch.nn import functional as F
 ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "softplus": nn.Softplus}
 
 
+def glorot_(module: nn.Module) -> nn.Module:
+    """TF/Keras initialisation (Glorot-uniform weights, zero biases), as in danijar/dreamer.
+
+    PyTorch's default init is smaller and, stacked over the conv nets, slows early learning.
+    """
+    for layer in module.modules():
+        if isinstance(layer, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
+            nn.init.xavier_uniform_(layer.weight)
+            nn.init.zeros_(layer.bias)
+    return module
+
+
 def mlp(inp: int, units: int, layers: int, out: int, act: str = "elu") -> nn.Sequential:
     """`layers` hidden layers of `units` with activation `act`, then a linear output."""
     modules: list[nn.Module] = []
@@ -21,7 +33,7 @@ def mlp(inp: int, units: int, layers: int, out: int, act: str = "elu") -> nn.Seq
         modules += [nn.Linear(inp, units), ACTIVATIONS[act]()]
         inp = units
     modules.append(nn.Linear(inp, out))
-    return nn.Sequential(*modules)
+    return glorot_(nn.Sequential(*modules))
 
 
 class ConvEncoder(nn.Module):
@@ -33,7 +45,7 @@ class ConvEncoder(nn.Module):
         layers: list[nn.Module] = []
         for cin, cout in zip(channels[:-1], channels[1:]):
             layers += [nn.Conv2d(cin, cout, 4, stride=2), nn.ReLU(inplace=True)]
-        self.net = nn.Sequential(*layers)
+        self.net = glorot_(nn.Sequential(*layers))
         self.embed_size = 32 * depth
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
@@ -55,6 +67,7 @@ class ConvDecoder(nn.Module):
             nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(inplace=True),
             nn.ConvTranspose2d(2 * depth, depth, 6, stride=2), nn.ReLU(inplace=True),
             nn.ConvTranspose2d(depth, 3, 6, stride=2))
+        glorot_(self)
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
         batch = feat.shape[:-1]

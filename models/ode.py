@@ -2,8 +2,8 @@
 
 x (the cell input: embedded previous stochastic state and action) is held constant over
 [0, tau], as the action is a generalised force over one control interval. The ODE is
-solved by torchdiffeq on the augmented state y = (h, x) with dx/dt = 0, so that x gets
-gradients on both the direct and the adjoint (`odeint_adjoint`) paths.
+solved by torchdiffeq (`odeint`, or `odeint_adjoint`); `Dynamics` explains how x gets
+gradients on both paths.
 """
 from __future__ import annotations
 
@@ -72,16 +72,24 @@ class HamiltonianField(nn.Module):
         return torch.cat([dh_dp, dp], -1)
 
 
-class AugmentedDynamics(nn.Module):
-    """d(h, x)/dt = (field(h, x), 0) for torchdiffeq; counts function evaluations."""
+class Dynamics(nn.Module):
+    """dh/dt = field(h, x) for torchdiffeq with x held constant; counts evaluations.
+
+    With `x` bound (direct backprop) the ODE state is h and autograd reaches x through the
+    field. With `x = None` (adjoint) the state is y = (h, x) with dx/dt = 0: the adjoint only
+    returns gradients for the state and the parameters, so x must be part of the state.
+    """
 
     def __init__(self, field: nn.Module, size: int) -> None:
         super().__init__()
         self.field, self.size = field, size
+        self.x: torch.Tensor | None = None
         self.nfe = 0
 
     def forward(self, t: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         self.nfe += 1
+        if self.x is not None:
+            return self.field(y, self.x).to(y.dtype)
         h, x = y[..., :self.size], y[..., self.size:]
         return torch.cat([self.field(h, x).to(y.dtype), torch.zeros_like(x)], -1)
 
@@ -102,12 +110,12 @@ class ODECell(DeterministicCell):
             raise ValueError(f"unknown ODE method {method!r}; allowed: "
                              f"{', '.join(FIXED_STEP_METHODS + ADAPTIVE_METHODS)}")
         self.size = size
-        self.dynamics = AugmentedDynamics(field, size)
+        self.dynamics = Dynamics(field, size)
         self.register_buffer("times", torch.tensor([0.0, tau]), persistent=False)
         self.solver: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol}
         if method in FIXED_STEP_METHODS:
             self.solver["options"] = {"step_size": tau / steps}
-        self.integrate = odeint_adjoint if adjoint else odeint
+        self.adjoint = adjoint
         self._calls, self._seconds = 0, 0.0
 
     @classmethod
@@ -126,14 +134,21 @@ class ODECell(DeterministicCell):
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         start = time.perf_counter()
-        y0 = torch.cat([h, x.to(h.dtype)], -1)  # x may be bf16 under autocast
-        y = self.integrate(self.dynamics, y0, self.times, **self.solver)[-1]
+        x = x.to(h.dtype)  # x may be bf16 under autocast
+        if self.adjoint:
+            y0 = torch.cat([h, x], -1)
+            h = odeint_adjoint(self.dynamics, y0, self.times, **self.solver)[-1][..., :self.size]
+        else:
+            self.dynamics.x = x
+            h = odeint(self.dynamics, h, self.times, **self.solver)[-1]
+            self.dynamics.x = None
         self._calls += 1
         self._seconds += time.perf_counter() - start
-        return y[..., :self.size]
+        return h
 
     def stats(self) -> dict[str, float]:
-        """Mean function evaluations and seconds per RSSM step (forward integration only)."""
+        """Mean function evaluations (with the adjoint, backward ones too) and milliseconds of
+        forward integration per RSSM step since the last call."""
         calls = max(self._calls, 1)
         out = {"ode_nfe": self.dynamics.nfe / calls, "ode_ms": 1000 * self._seconds / calls}
         self.dynamics.nfe, self._calls, self._seconds = 0, 0, 0.0

@@ -15,6 +15,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from models.cells import DeterministicCell
+from models.networks import glorot_
 
 
 class State(NamedTuple):
@@ -63,6 +64,8 @@ class RSSM(nn.Module):
                                      nn.Linear(hidden, 2 * stoch))
         self.obs_out = nn.Sequential(nn.Linear(cell.size + embed_size, hidden), nn.ELU(),
                                      nn.Linear(hidden, 2 * stoch))
+        for net in (self.img_in, self.img_out, self.obs_out):
+            glorot_(net)
 
     @property
     def feat_size(self) -> int:
