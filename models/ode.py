@@ -32,15 +32,45 @@ def small_last_layer(net: nn.Sequential, scale: float = 0.01) -> nn.Sequential:
     return net
 
 
+class ConditionedMLP(nn.Module):
+    """MLP([s, x]) for an x held constant over an interval: the first layer's x-part is
+    computed once, `context = condition(x)`, then `forward(s, context)` per evaluation.
+
+    Initialised as one MLP over [s, x] (Glorot), with a small last layer.
+    """
+
+    def __init__(self, state_size: int, input_size: int, hidden: int, layers: int, out: int,
+                 act: str) -> None:
+        super().__init__()
+        net = small_last_layer(mlp(state_size + input_size, hidden, layers, out, act))
+        first = net[0]
+        self.state_in = nn.Linear(state_size, hidden, bias=False)
+        self.input_in = nn.Linear(input_size, hidden)
+        with torch.no_grad():
+            self.state_in.weight.copy_(first.weight[:, :state_size])
+            self.input_in.weight.copy_(first.weight[:, state_size:])
+            self.input_in.bias.copy_(first.bias)
+        self.rest = net[1:]
+
+    def condition(self, x: torch.Tensor) -> torch.Tensor:
+        return self.input_in(x)
+
+    def forward(self, state: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        return self.rest(self.state_in(state) + context)
+
+
 class MLPField(nn.Module):
-    """dh/dt = MLP([h, x]): h [B, size], x [B, input_size] -> [B, size]."""
+    """dh/dt = MLP([h, x]): h [B, size], context = condition(x [B, input_size]) -> [B, size]."""
 
     def __init__(self, size: int, input_size: int, hidden: int, layers: int, act: str) -> None:
         super().__init__()
-        self.net = small_last_layer(mlp(size + input_size, hidden, layers, size, act))
+        self.net = ConditionedMLP(size, input_size, hidden, layers, size, act)
 
-    def forward(self, h: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([h, x], -1))
+    def condition(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net.condition(x)
+
+    def forward(self, h: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        return self.net(h, context)
 
 
 class HamiltonianField(nn.Module):
@@ -55,18 +85,20 @@ class HamiltonianField(nn.Module):
                  damping: bool = False) -> None:
         super().__init__()
         self.energy = mlp(2 * dof, hidden, layers, 1, act)
-        self.force = small_last_layer(mlp(dof + input_size, hidden, layers, dof, act))
+        self.force = ConditionedMLP(dof, input_size, hidden, layers, dof, act)
         self.damping = nn.Parameter(torch.full((dof,), -3.0)) if damping else None
 
-    def forward(self, h: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    def condition(self, x: torch.Tensor) -> torch.Tensor:
+        return self.force.condition(x)
+
+    def forward(self, h: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         create_graph = torch.is_grad_enabled() and h.requires_grad  # else: acting, or the
         with torch.enable_grad():  # adjoint's forward pass, where no graph is kept
             u = h if create_graph else h.detach().requires_grad_(True)
             grad = torch.autograd.grad(self.energy(u).sum(), u,
                                        create_graph=create_graph)[0]
         dh_dq, dh_dp = grad.chunk(2, -1)
-        q = h[..., :h.shape[-1] // 2]
-        dp = -dh_dq + self.force(torch.cat([q, x], -1)).to(h.dtype)
+        dp = -dh_dq + self.force(h[..., :h.shape[-1] // 2], context).to(h.dtype)
         if self.damping is not None:
             dp = dp - F.softplus(self.damping) * dh_dp
         return torch.cat([dh_dp, dp], -1)
@@ -75,23 +107,24 @@ class HamiltonianField(nn.Module):
 class Dynamics(nn.Module):
     """dh/dt = field(h, x) for torchdiffeq with x held constant; counts evaluations.
 
-    With `x` bound (direct backprop) the ODE state is h and autograd reaches x through the
-    field. With `x = None` (adjoint) the state is y = (h, x) with dx/dt = 0: the adjoint only
+    With `context` bound (direct backprop) the ODE state is h and autograd reaches x
+    through the context, computed once per interval. With `x = None` (adjoint) the state is y = (h, x) with dx/dt = 0: the adjoint only
     returns gradients for the state and the parameters, so x must be part of the state.
     """
 
     def __init__(self, field: nn.Module, size: int) -> None:
         super().__init__()
         self.field, self.size = field, size
-        self.x: torch.Tensor | None = None
+        self.context: torch.Tensor | None = None  # field.condition(x) on the direct path
         self.nfe = 0
 
     def forward(self, t: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         self.nfe += 1
-        if self.x is not None:
-            return self.field(y, self.x).to(y.dtype)
+        if self.context is not None:
+            return self.field(y, self.context).to(y.dtype)
         h, x = y[..., :self.size], y[..., self.size:]
-        return torch.cat([self.field(h, x).to(y.dtype), torch.zeros_like(x)], -1)
+        dh = self.field(h, self.field.condition(x)).to(y.dtype)
+        return torch.cat([dh, torch.zeros_like(x)], -1)
 
 
 class ODECell(DeterministicCell):
@@ -139,9 +172,9 @@ class ODECell(DeterministicCell):
             y0 = torch.cat([h, x], -1)
             h = odeint_adjoint(self.dynamics, y0, self.times, **self.solver)[-1][..., :self.size]
         else:
-            self.dynamics.x = x
+            self.dynamics.context = self.dynamics.field.condition(x)
             h = odeint(self.dynamics, h, self.times, **self.solver)[-1]
-            self.dynamics.x = None
+            self.dynamics.context = None
         self._calls += 1
         self._seconds += time.perf_counter() - start
         return h

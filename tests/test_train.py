@@ -71,6 +71,8 @@ def test_debug_run_writes_everything_and_resumes(tmp_path, variant):
     (["--batch_size", "x"], "expected int"),
     (["--configs", "defaults", "nope"], "unknown config block 'nope'"),
     (["--steps", "-1"], "steps=-1 must be > 0"),
+    (["--action_repeat", "0"], "action_repeat=0 must be > 0"),
+    (["--batch_length", "500"], "batch_length=500 exceeds the episode length"),
 ])
 def test_argument_errors_exit_2_without_writing(tmp_path, args, message):
     logdir = tmp_path / "run"
@@ -93,3 +95,20 @@ def test_help_lists_tasks_variants_and_blocks():
     assert result.returncode == 0
     for name in ("dmc_walker_walk", "ode_hamiltonian", "ode_bird", "bird", "cpu", "debug"):
         assert name in result.stdout
+
+
+def test_incompatible_logdir_is_refused_unless_allowed(tmp_path):
+    logdir = tmp_path / "run"
+    assert train("--configs", "defaults", "debug", "--steps", "200", "--logdir", str(logdir)).returncode == 0
+    before = (logdir / "config.yaml").read_text()
+    refused = train("--configs", "defaults", "debug", "--steps", "200", "--logdir", str(logdir),
+                    "--batch_size", "8", "--variant", "ode")
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert "batch_size: 4 -> 8" in refused.stderr and "cell: 'gru' -> 'ode'" in refused.stderr
+    assert "--allow-config-change" in refused.stderr
+    assert (logdir / "config.yaml").read_text() == before  # nothing overwritten
+    longer = train("--configs", "defaults", "debug", "--steps", "400", "--logdir", str(logdir))
+    assert longer.returncode == 0  # steps may change on resume
+    allowed = train("--configs", "defaults", "debug", "--steps", "400", "--logdir", str(logdir),
+                    "--eval_episodes", "2", "--batch_size", "8", "--allow-config-change")
+    assert allowed.returncode == 0, allowed.stderr
