@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from dreamer import config as configuration  # noqa: E402
 from dreamer.agent import Dreamer  # noqa: E402
+from dreamer.checkpoint import atomic_write  # noqa: E402
 from dreamer.trainer import run_episode  # noqa: E402
 from envs import DMCEnv, make_env  # noqa: E402
 
@@ -193,9 +194,7 @@ def main() -> int:
     print_table(results)
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(results, indent=2))
-    tmp.replace(out)
+    atomic_write(out, json.dumps(results, indent=2))
     print(f"wrote {out}")
     return 0
 

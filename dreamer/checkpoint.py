@@ -1,10 +1,11 @@
-"""Checkpoints: atomic writes, loads with `weights_only=True`, and RNG state capture.
+"""Durable files: atomic writes, checkpoints loaded with `weights_only=True`, RNG states.
 
 A checkpoint is a dict of tensors, numbers, strings, lists and dicts only, so that
 `torch.load(..., weights_only=True)` executes no code.
 """
 from __future__ import annotations
 
+import io
 import pathlib
 from typing import Any
 
@@ -12,11 +13,21 @@ import numpy as np
 import torch
 
 
-def save(path: pathlib.Path, state: dict[str, Any]) -> None:
-    """Write `state` to `path` via a temporary file and a rename: never half-written."""
+def atomic_write(path: pathlib.Path, data: bytes | str) -> None:
+    """Write a whole file via a temporary file and a rename: readers never see half of it."""
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
+    if isinstance(data, str):
+        tmp.write_text(data)
+    else:
+        tmp.write_bytes(data)
     tmp.replace(path)
+
+
+def save(path: pathlib.Path, state: dict[str, Any]) -> None:
+    """Write `state` to `path` atomically: a crash leaves the previous checkpoint intact."""
+    with io.BytesIO() as buffer:
+        torch.save(state, buffer)
+        atomic_write(path, buffer.getvalue())
 
 
 def load(path: pathlib.Path) -> dict[str, Any] | None:

@@ -8,10 +8,13 @@ and what is allowed.
 from __future__ import annotations
 
 import difflib
+import io
 import pathlib
 from typing import Any, Iterable, Sequence
 
 from ruamel.yaml import YAML
+
+from dreamer.checkpoint import atomic_write
 
 CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "configs.yaml"
 VARIANTS = ("gru", "ode", "ode_hamiltonian", "bird", "ode_bird")
@@ -189,10 +192,9 @@ def validate(config: Config) -> None:
 
 def save(config: Config, path: pathlib.Path) -> None:
     """Write the config as YAML, atomically."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        YAML(typ="safe").dump(dict(config), f)
-    tmp.replace(path)
+    text = io.StringIO()
+    YAML(typ="safe").dump(dict(config), text)
+    atomic_write(path, text.getvalue())
 
 
 def load(path: pathlib.Path) -> dict[str, Any]:

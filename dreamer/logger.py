@@ -17,6 +17,8 @@ from PIL import Image
 from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 
+from dreamer.checkpoint import atomic_write
+
 
 def read_metrics(path: pathlib.Path) -> list[dict[str, Any]]:
     """All complete rows of a metrics.jsonl (a torn last line is ignored)."""
@@ -44,9 +46,7 @@ class Logger:
         self.logdir = pathlib.Path(logdir)
         self.path = self.logdir / "metrics.jsonl"
         kept = [row for row in read_metrics(self.path) if row.get("step", math.inf) < step]
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text("".join(json.dumps(row) + "\n" for row in kept))
-        tmp.replace(self.path)
+        atomic_write(self.path, "".join(json.dumps(row) + "\n" for row in kept))
         self.writer = SummaryWriter(str(self.logdir), purge_step=step if step else None)
         self._file = open(self.path, "a")
 

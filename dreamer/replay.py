@@ -15,6 +15,8 @@ import zipfile
 
 import numpy as np
 
+from dreamer.checkpoint import atomic_write
+
 
 def episode_length(episode: dict[str, np.ndarray]) -> int:
     """Agent steps in an episode (its arrays hold one more entry: the first observation)."""
@@ -24,11 +26,9 @@ def episode_length(episode: dict[str, np.ndarray]) -> int:
 def save_episode(directory: pathlib.Path, index: int, episode: dict[str, np.ndarray]) -> pathlib.Path:
     """Write `episode` as `<index>-<length>-<id>.npz`, atomically (temp file + rename)."""
     path = directory / f"{index:06d}-{episode_length(episode):04d}-{uuid.uuid4().hex[:8]}.npz"
-    tmp = path.with_suffix(".npz.tmp")
     with io.BytesIO() as buffer:
         np.savez_compressed(buffer, **episode)
-        tmp.write_bytes(buffer.getvalue())
-    tmp.replace(path)
+        atomic_write(path, buffer.getvalue())
     return path
 
 

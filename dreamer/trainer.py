@@ -102,10 +102,8 @@ class Trainer:
             self.evaluate()
         self.save()
         self.logger.close()
-        done = self.logdir / "done.json"  # tells sweeps that this run is finished
-        done.with_name("done.json.tmp").write_text(
-            json.dumps({"step": self.step, "updates": self.counters["updates"]}))
-        done.with_name("done.json.tmp").replace(done)
+        checkpoint.atomic_write(self.logdir / "done.json",  # tells sweeps the run is finished
+                                json.dumps({"step": self.step, "updates": self.counters["updates"]}))
 
     def collect(self, policy: Policy) -> None:
         start = time.time()

@@ -69,9 +69,8 @@ def test_interrupted_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypat
     path = tmp_path / "checkpoint.pt"
     checkpoint.save(path, {"step": 1, "weights": torch.ones(3)})
 
-    def crash(obj, f, *args, **kwargs):
-        with open(f, "wb") as handle:
-            handle.write(b"partial")
+    def crash(obj, f, *args, **kwargs):  # dies half-way through serialising
+        f.write(b"partial")
         raise KeyboardInterrupt
 
     monkeypatch.setattr(torch, "save", crash)
