@@ -77,9 +77,8 @@ class Trainer:
         self.step = self.replay.total_steps * config.action_repeat
         self.logger = Logger(self.logdir, self.step)
         self.resumed_from = self.step if saved is not None or self.step else None
-        self._metrics: list[dict[str, torch.Tensor]] = []
         self._returns: dict[str, float] = {}
-        self._clock = (time.time(), self.step, self.counters["updates"])
+        self._clock = (time.time(), self.step)
 
     def envs(self) -> dict[str, Any]:
         return {"train": self.env, "eval": self.eval_env}
@@ -117,16 +116,24 @@ class Trainer:
         self.log_if_due()
 
     def train_phase(self) -> None:
-        """Run the updates the schedule owes now."""
+        """Run the updates the schedule owes now; log their mean metrics at this step."""
+        start, metrics = time.time(), []
         while self.counters["updates"] < updates_due(self.config, self.step):
-            self._metrics.append(self.agent.update(self.sample_batch()))
+            metrics.append(self.agent.update(self.sample_batch()))
             self.counters["updates"] += 1
             if self.agent.nonfinite_updates >= self.config.max_nonfinite:
                 raise NonFiniteError(
                     f"{self.agent.nonfinite_updates} consecutive updates had non-finite "
                     f"losses or gradients (max_nonfinite={self.config.max_nonfinite}); the "
                     f"last checkpoint (step {self.counters['last_checkpoint']}) is intact")
-        self.log_if_due()
+        if metrics:
+            names = list(metrics[0])
+            means = torch.stack([torch.stack([m[n].float() for n in names]) for m in metrics]).mean(0)
+            row = dict(zip(names, means.tolist()))
+            row["updates"] = self.counters["updates"]
+            row["updates_per_second"] = len(metrics) / max(time.time() - start, 1e-9)
+            row["nonfinite_updates"] = self.agent.nonfinite_updates
+            self.logger.scalars(self.step, row)
 
     def sample_batch(self) -> dict[str, torch.Tensor]:
         config = self.config
@@ -172,23 +179,15 @@ class Trainer:
 
     # -- logging --------------------------------------------------------------------------
     def log_if_due(self) -> None:
+        """Returns and throughput every `log_every` env steps, and the console line."""
         if self.step - self.counters["last_log"] < self.config.log_every:
             return
-        now, step0, updates0 = self._clock
-        elapsed = max(time.time() - now, 1e-9)
-        metrics = dict(self._returns)
-        metrics.pop("eval_return", None)
-        if self._metrics:
-            names = self._metrics[0].keys()
-            means = torch.stack([torch.stack([m[n].float() for n in names]) for m in self._metrics]).mean(0)
-            metrics.update(zip(names, means.tolist()))
-        metrics["fps"] = (self.step - step0) / elapsed
-        metrics["updates_per_second"] = (self.counters["updates"] - updates0) / elapsed
-        metrics["updates"] = self.counters["updates"]
+        now, step0 = self._clock
+        metrics = {k: v for k, v in self._returns.items() if k != "eval_return"}
+        metrics["fps"] = (self.step - step0) / max(time.time() - now, 1e-9)
         self.logger.scalars(self.step, metrics)
         self.print_progress(metrics)
-        self._metrics.clear()
-        self._clock = (time.time(), self.step, self.counters["updates"])
+        self._clock = (time.time(), self.step)
         self.counters["last_log"] = self.step
 
     def print_progress(self, metrics: dict[str, float]) -> None:
