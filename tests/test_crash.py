@@ -1,6 +1,6 @@
 """kill -9 at random moments, then rerun the same command: the run completes, intact."""
 import json
-import os
+import pathlib
 import random
 import subprocess
 import sys
@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from test_train import ROOT
+ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 def test_sigkill_at_random_points_then_resume(tmp_path):
