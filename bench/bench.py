@@ -71,8 +71,10 @@ def synthetic_batch(config: Any, device: torch.device) -> dict[str, torch.Tensor
 
 
 def bench_update(preset: str, variant: str, precision: str, overrides: dict[str, Any],
-                 reps: int, device: torch.device) -> dict[str, float]:
-    """Median seconds of a full update and of its world-model part; world-model FLOPs."""
+                 reps: int, device: torch.device, count_flops: bool) -> dict[str, float]:
+    """Median seconds of a full update and of its world-model part; world-model FLOPs
+    (`count_flops`: FlopCounterMode's module hooks do not support the Hamiltonian field's
+    nested autograd.grad, and the FLOPs only serve the gru MFU)."""
     config = configuration.compose(["defaults", preset] if preset != "defaults" else ["defaults"],
                                    variant, {"precision": PRECISIONS[precision], **overrides})
     torch.manual_seed(0)
@@ -88,8 +90,11 @@ def bench_update(preset: str, variant: str, precision: str, overrides: dict[str,
 
     total = median_seconds(lambda: agent.update(batch), reps, device)
     world_model = median_seconds(world_model_step, reps, device)
-    with FlopCounterMode(display=False) as counter:
-        world_model_step()
+    flops = float("nan")
+    if count_flops:
+        with FlopCounterMode(display=False) as counter:
+            world_model_step()
+        flops = float(counter.get_total_flops())
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
         agent.update(batch)
@@ -97,7 +102,7 @@ def bench_update(preset: str, variant: str, precision: str, overrides: dict[str,
               else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     return {"update": total, "world_model": world_model,
             "behavior": max(total - world_model, 0.0),
-            "world_model_flops": float(counter.get_total_flops()),
+            "world_model_flops": flops,
             "peak_memory_mb": memory / 2 ** 20}
 
 
@@ -168,7 +173,8 @@ def main() -> int:
     for preset, variants in plan:
         for label, variant, overrides in variants:
             for precision in PRECISIONS:
-                entry = bench_update(preset, variant, precision, overrides, reps, device)
+                entry = bench_update(preset, variant, precision, overrides, reps, device,
+                                     count_flops=label == "gru")
                 timings.setdefault(label, {}).setdefault(preset, {})[precision] = entry
                 print(f"  {preset:8s} {label:16s} {precision}: update {entry['update']:.3f} s "
                       f"(world model {entry['world_model']:.3f} s)", flush=True)
