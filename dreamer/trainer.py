@@ -77,7 +77,8 @@ class Trainer:
         self.step = self.replay.total_steps * config.action_repeat
         self.logger = Logger(self.logdir, self.step)
         self.resumed_from = self.step if saved is not None or self.step else None
-        self._returns: dict[str, float] = {}
+        self._returns: dict[str, float] = {}  # last train episode and collection rate
+        self._last_eval: float | None = None  # for the console line
         self._clock = (time.time(), self.step)
 
     def envs(self) -> dict[str, Any]:
@@ -148,7 +149,7 @@ class Trainer:
         metrics = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
                    "eval_length": float(len(episodes[0]["reward"]) - 1)}
         self.logger.scalars(self.step, metrics)
-        self._returns["eval_return"] = metrics["eval_return"]
+        self._last_eval = metrics["eval_return"]
         if self.config.video_every and self.step - self.counters["last_video"] >= self.config.video_every:
             self.logger.video("eval_policy", self.step, episodes[0]["image"])
             batch = {k: v[:6] for k, v in self.sample_batch().items()}
@@ -183,7 +184,7 @@ class Trainer:
         if self.step - self.counters["last_log"] < self.config.log_every:
             return
         now, step0 = self._clock
-        metrics = {k: v for k, v in self._returns.items() if k != "eval_return"}
+        metrics = dict(self._returns)
         metrics["fps"] = (self.step - step0) / max(time.time() - now, 1e-9)
         self.logger.scalars(self.step, metrics)
         self.print_progress(metrics)
@@ -193,7 +194,7 @@ class Trainer:
     def print_progress(self, metrics: dict[str, float]) -> None:
         rate = metrics["fps"]
         eta = (self.config.steps - self.step) / rate if rate > 0 else float("inf")
-        eval_return = self._returns.get("eval_return")
+        eval_return = self._last_eval
         print(f"step {self.step:>8d}/{self.config.steps} | {rate:6.1f} env steps/s | "
               f"train return {metrics.get('train_return', float('nan')):7.1f} | eval return "
               f"{'-' if eval_return is None else f'{eval_return:7.1f}'} | updates "
