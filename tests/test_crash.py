@@ -13,20 +13,37 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
+def _episodes(logdir: pathlib.Path) -> int:
+    return len(list((logdir / "replay").glob("*.npz")))
+
+
+def _kill_after_episode(command: list[str], logdir: pathlib.Path, delay: float) -> bool:
+    """Start the run; SIGKILL it `delay` s after it saved one more replay episode.
+
+    Kill points are tied to the run's progress, not to wall time, so the kills land
+    mid-run (in the updates, evaluation, checkpoint or next collection that follow an
+    episode) on fast and slow machines alike, and every round moves the run forward.
+    Returns whether it was killed (False: the run finished first).
+    """
+    start = _episodes(logdir)
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    while process.poll() is None and _episodes(logdir) == start:
+        time.sleep(0.02)
+    time.sleep(delay)
+    killed = process.poll() is None
+    if killed:
+        process.kill()
+    process.wait()
+    return killed
+
+
 def test_sigkill_at_random_points_then_resume(tmp_path):
     logdir = tmp_path / "run"
     command = [sys.executable, str(ROOT / "train.py"), "--configs", "defaults", "debug",
                "--steps", "1000", "--logdir", str(logdir)]
     rng = random.Random(0)
-    kills = 0
-    for _ in range(5):
-        process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(3.0, 9.0))  # start-up takes ~3 s; the whole run ~15 s
-        if process.poll() is None:
-            process.kill()  # SIGKILL
-            kills += 1
-        process.wait()
+    kills = sum(_kill_after_episode(command, logdir, rng.uniform(0.0, 1.5)) for _ in range(5))
     assert kills >= 3
     final = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert final.returncode == 0, final.stderr
