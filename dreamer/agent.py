@@ -38,8 +38,8 @@ class Dreamer(nn.Module):
                                     self.objective)
         self.to(device)
         if config.channels_last:
-            self.world_model.encoder.to(memory_format=torch.channels_last)
-            self.world_model.decoder.to(memory_format=torch.channels_last)
+            for net in (self.world_model.encoder.net, self.world_model.decoder.net):
+                net.to(memory_format=torch.channels_last)
         if config.compile:
             self.world_model.encoder.compile()
             self.world_model.decoder.compile()

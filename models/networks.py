@@ -57,13 +57,19 @@ class ConvEncoder(nn.Module):
 
 
 class ConvDecoder(nn.Module):
-    """[..., feat] -> [..., 3, 64, 64] image mean (transposed convs, kernels 5, 5, 6, 6)."""
+    """[..., feat] -> [..., 3, 64, 64] image mean (transposed convs, kernels 5, 5, 6, 6).
+
+    `first`, the transposed conv on the 1x1 input, runs as the matmul it is: oneDNN's
+    transposed conv took ~10x longer for the same FLOPs (half of the world-model update
+    at the defaults preset). `net` holds the rest (the part worth channels_last).
+    """
 
     def __init__(self, feat_size: int, depth: int = 32) -> None:
         super().__init__()
         self.linear = nn.Linear(feat_size, 32 * depth)
+        self.first = nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2)
         self.net = nn.Sequential(
-            nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2), nn.ReLU(inplace=True),
+            nn.ReLU(inplace=True),
             nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(inplace=True),
             nn.ConvTranspose2d(2 * depth, depth, 6, stride=2), nn.ReLU(inplace=True),
             nn.ConvTranspose2d(depth, 3, 6, stride=2))
@@ -71,8 +77,11 @@ class ConvDecoder(nn.Module):
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
         batch = feat.shape[:-1]
-        x = self.linear(feat.reshape(-1, feat.shape[-1]))[:, :, None, None]
-        if self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
+        x = self.linear(feat.reshape(-1, feat.shape[-1]))
+        weight = self.first.weight  # [in, out, 5, 5]
+        x = (x @ weight.flatten(1)).view(x.shape[0], *weight.shape[1:])
+        x = x + self.first.bias[:, None, None].to(x.dtype)
+        if self.net[1].weight.is_contiguous(memory_format=torch.channels_last):
             x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x).reshape(*batch, 3, 64, 64)
 

@@ -109,8 +109,8 @@ class RSSM(nn.Module):
         """
         state = self.initial(embed.shape[0], embed.device) if state is None else state
         posts, priors = [], []
-        for t in range(embed.shape[1]):
-            state, prior = self.obs_step(state, action[:, t], embed[:, t])
+        for embed_t, action_t in zip(embed.unbind(1), action.unbind(1)):  # unbind: one
+            state, prior = self.obs_step(state, action_t, embed_t)  # gradient stack, not T adds
             posts.append(state)
             priors.append(prior)
         return stack_states(posts), stack_states(priors)
@@ -118,7 +118,7 @@ class RSSM(nn.Module):
     def imagine(self, action: torch.Tensor, state: State) -> State:
         """Open-loop prior rollout from `state` [B, ...] under actions [B, T, A]: [B, T, ...]."""
         priors = []
-        for t in range(action.shape[1]):
-            state = self.img_step(state, action[:, t])
+        for action_t in action.unbind(1):
+            state = self.img_step(state, action_t)
             priors.append(state)
         return stack_states(priors)
