@@ -106,15 +106,21 @@ def bench_update(preset: str, variant: str, precision: str, overrides: dict[str,
             "peak_memory_mb": memory / 2 ** 20}
 
 
-def env_fps(quality: str, frames: int) -> float:
-    """Rendered frames per second of walker at 64x64 (one physics step per frame)."""
-    env = DMCEnv("dmc_walker_walk", 64, seed=0, render_quality=quality)
-    env.reset()
-    action = np.zeros(env.action_dim, np.float32)
-    start = time.perf_counter()
-    for _ in range(frames):
-        env.step(action)
-    return frames / (time.perf_counter() - start)
+def env_fps(frames: int, rounds: int = 5) -> dict[str, float]:
+    """Rendered frames per second of walker at 64x64 (one physics step per frame) for
+    `paper` and `fast` quality: median over `rounds` interleaved rounds of frames / rounds
+    frames each, so that both see the same load on a shared machine."""
+    envs = {q: DMCEnv("dmc_walker_walk", 64, seed=0, render_quality=q) for q in ("paper", "fast")}
+    rates: dict[str, list[float]] = {q: [] for q in envs}
+    for _ in range(rounds):
+        for quality, env in envs.items():
+            env.reset()
+            action = np.zeros(env.action_dim, np.float32)
+            start = time.perf_counter()
+            for _ in range(frames // rounds):
+                env.step(action)
+            rates[quality].append(frames // rounds / (time.perf_counter() - start))
+    return {q: statistics.median(r) for q, r in rates.items()}
 
 
 def collection_rate(device: torch.device, episodes: int = 1) -> float:
@@ -194,7 +200,7 @@ def main() -> int:
         for p, by_q in timings["gru"].items()}
     results["peak_memory_mb"] = pick(timings, "peak_memory_mb")
     frames = 200 if args.quick else 1000
-    results["env_fps"] = {q: env_fps(q, frames) for q in ("paper", "fast")}
+    results["env_fps"] = env_fps(frames)
     results["fast_render_speedup"] = results["env_fps"]["fast"] / results["env_fps"]["paper"]
     results["collect_env_steps_per_second"] = collection_rate(device)
     print_table(results)
