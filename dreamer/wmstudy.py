@@ -87,6 +87,20 @@ def evaluate(model: WorldModel, windows: dict[str, torch.Tensor]) -> dict[str, f
     return metrics
 
 
+def baseline_errors(train: list[dict], windows: dict[str, torch.Tensor]) -> dict[str, dict]:
+    """Errors of two models that learn no dynamics, the bar a world model must clear:
+    `copy_last` repeats the last context frame, `mean_image` predicts the training
+    episodes' mean frame; both predict the mean training reward."""
+    truth = preprocess(windows["image"])
+    mean_reward = float(np.mean([e["reward"][1:].mean() for e in train]))
+    reward = torch.full_like(windows["reward"], mean_reward)
+    mean_image = preprocess(torch.from_numpy(np.mean([e["image"].mean(0) for e in train], 0)))
+    predictions = {"copy_last": truth[:, CONTEXT - 1:CONTEXT].expand_as(truth),
+                   "mean_image": mean_image.to(truth.device).expand_as(truth)}
+    return {name: {**prediction_errors(image, truth, reward, windows["reward"]),
+                   "kl": float("nan")} for name, image in predictions.items()}
+
+
 def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int,
                       device: torch.device, action_dim: int, init: WorldModel | None = None,
                       parts: Sequence[str] = (), probe: Callable[[WorldModel, int], None] | None = None,
@@ -169,7 +183,7 @@ def plot_lines(rows: list[dict], x: str, y: str, line: str, path: pathlib.Path, 
 
 
 def sweep_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
-    """One row per (cell, latent size, N, seed) on args.task."""
+    """One row per (cell, latent size, N, seed) on args.task, and the baselines' rows."""
     rows = []
     base = make_config(args, "gru", args.task)
     train = load_dataset(base, args.cache, "train", max(args.train_episodes))
@@ -192,6 +206,10 @@ def sweep_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
                     print(", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                     for k, v in row.items()), flush=True)
                     rows.append(row)
+    for count in args.train_episodes:  # one row per N: they are deterministic
+        for name, errors in baseline_errors(train[:count], windows).items():
+            rows.append({"task": args.task, "cell": name, "latent": 0, "train_episodes": count,
+                         "seed": 0, **errors, "params": 0, "train_seconds": 0.0})
     return rows
 
 
@@ -264,7 +282,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     plot_lines(horizon_rows, "horizon", "mse", "cell", args.out / "error_vs_horizon.png",
                f"{args.task}: open-loop MSE vs horizon ({max(args.train_episodes)} episodes)")
     if len({r["latent"] for r in rows}) > 1:
-        plot_lines(rows, "latent", "mse_h15", "cell", args.out / "error_vs_latent.png",
+        plot_lines([r for r in rows if r["cell"] in args.cells], "latent", "mse_h15", "cell",
+                   args.out / "error_vs_latent.png",
                    f"{args.task}: open-loop MSE at h=15 vs latent size")
     return 0
 

@@ -37,6 +37,15 @@ def test_prediction_errors_of_the_truth_are_zero_and_of_an_offset_known():
     assert abs(errors["reward_mse"] - 0.25) < 1e-6
 
 
+def test_baselines_copy_last_is_exact_on_a_static_scene():
+    image = torch.full((2, 50, 3, 64, 64), 100, dtype=torch.uint8)
+    windows = {"image": image, "reward": torch.ones(2, 50), "action": torch.zeros(2, 50, 1)}
+    train = [{"image": image[0].numpy() // 2, "reward": torch.ones(50).numpy()}]
+    errors = wmstudy.baseline_errors(train, windows)
+    assert errors["copy_last"]["mse_h45"] == 0 and errors["copy_last"]["reward_mse"] == 0
+    assert abs(errors["mean_image"]["mse_h1"] - (50 / 255) ** 2) < 1e-6
+
+
 def test_sweep_writes_one_row_per_cell_size_and_seed_and_plots(tmp_path):
     code = wmstudy.main(["--task", "dmc_pendulum_swingup", "--cells", "gru", "ode",
                          "--train-episodes", "1", "2", "--test-episodes", "1", "--seeds", "0", "1",
@@ -47,7 +56,8 @@ def test_sweep_writes_one_row_per_cell_size_and_seed_and_plots(tmp_path):
     with open(tmp_path / "out" / "results.csv") as f:
         rows = list(csv.DictReader(f))
     keys = {(r["cell"], r["train_episodes"], r["seed"]) for r in rows}
-    assert len(rows) == len(keys) == 2 * 2 * 2
+    assert len(rows) == len(keys) == 2 * 2 * 2 + 2 * 2  # + copy_last, mean_image per N
+    assert {r["cell"] for r in rows} == {"gru", "ode", "copy_last", "mean_image"}
     assert {"mse_h1", "mse_h5", "mse_h15", "mse_h45", "reward_mse", "kl", "params",
             "train_seconds"} <= set(rows[0])
     for name in ("error_vs_data.png", "error_vs_horizon.png", "results.md"):
