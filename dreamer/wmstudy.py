@@ -281,9 +281,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     for r in rows if r["train_episodes"] == max(args.train_episodes) for h in HORIZONS]
     plot_lines(horizon_rows, "horizon", "mse", "cell", args.out / "error_vs_horizon.png",
                f"{args.task}: open-loop MSE vs horizon ({max(args.train_episodes)} episodes)")
-    if len({r["latent"] for r in rows}) > 1:
-        plot_lines([r for r in rows if r["cell"] in args.cells], "latent", "mse_h15", "cell",
-                   args.out / "error_vs_latent.png",
+    model_rows = [r for r in rows if r["cell"] in args.cells]
+    if len({r["latent"] for r in model_rows}) > 1:
+        plot_lines(model_rows, "latent", "mse_h15", "cell", args.out / "error_vs_latent.png",
                    f"{args.task}: open-loop MSE at h=15 vs latent size")
     return 0
 
