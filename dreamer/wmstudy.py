@@ -4,6 +4,7 @@
         --train-episodes 5 10 20 40 --seeds 0 1 2 --out results/wm/
     ... --deter 16 32 64 128 200          # latent-size sweep (ode_hamiltonian: --dof K ...)
     ... --transfer-from dmc_cartpole_balance --task dmc_cartpole_swingup   # transfer
+    ... --batch_size 8                    # any other config key, as in train.py
 
 Only the world model (encoder, RSSM with the chosen cell, decoder, reward head) is trained,
 for `--updates` updates on the first N training episodes. It is evaluated on a test split
@@ -130,7 +131,8 @@ def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int
 
 
 def make_config(args: argparse.Namespace, cell: str, task: str, **overrides: Any) -> Any:
-    return configuration.compose(args.configs, cell, {"task": task, **overrides})
+    return configuration.compose(args.configs, cell,
+                                 {**args.overrides, "task": task, **overrides})
 
 
 def write_csv(rows: list[dict], path: pathlib.Path) -> None:
@@ -253,8 +255,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cache", type=pathlib.Path, default=pathlib.Path("data/wm_cache"))
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/wm"))
     parser.add_argument("--device", default="auto")
-    args = parser.parse_args(argv)
+    args, rest = parser.parse_known_args(argv)
     try:
+        args.overrides = configuration.parse_overrides(rest, configuration.load_blocks()["defaults"])
         device = resolve_device(args.device)
         make_config(args, "gru", args.task)
     except (configuration.ConfigError, ValueError) as error:

@@ -76,3 +76,9 @@ def test_transfer_reports_scratch_and_transfer_curves(tmp_path):
     assert {r["start"] for r in rows} == {"scratch", "transfer"}
     assert {int(r["update"]) for r in rows} == {0, 1, 2, 3, 4, 5}
     assert (tmp_path / "out" / "transfer_ode.png").exists()
+
+
+def test_config_overrides_are_checked(tmp_path, capsys):
+    assert wmstudy.main(["--batch_sise", "8", "--out", str(tmp_path)]) == 2
+    assert "unknown config key --batch_sise" in capsys.readouterr().err
+    assert wmstudy.main(["--batch_size", "eight", "--out", str(tmp_path)]) == 2
