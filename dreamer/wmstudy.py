@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from dreamer import config as configuration
-from dreamer.agent import resolve_device
+from dreamer.agent import make_adam, resolve_device
 from dreamer.replay import load_episode, sample_chunks, save_episode
 from dreamer.trainer import run_episode
 from dreamer.world_model import WorldModel, preprocess
@@ -112,7 +112,7 @@ def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int
     model = WorldModel(config, action_dim).to(device)
     for part in parts:  # e.g. "rssm.cell", "encoder"
         model.get_submodule(part).load_state_dict(init.get_submodule(part).state_dict())
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.model_lr, eps=config.adam_eps)
+    optimizer = make_adam(list(model.parameters()), config.model_lr, config.adam_eps)
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.precision == "bf16")
     start = time.perf_counter()
     for update in range(updates):

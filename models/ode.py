@@ -108,8 +108,9 @@ class Dynamics(nn.Module):
     """dh/dt = field(h, x) for torchdiffeq with x held constant; counts evaluations.
 
     With `context` bound (direct backprop) the ODE state is h and autograd reaches x
-    through the context, computed once per interval. With `x = None` (adjoint) the state is y = (h, x) with dx/dt = 0: the adjoint only
-    returns gradients for the state and the parameters, so x must be part of the state.
+    through the context, computed once per interval. With `x = None` (adjoint) the state
+    is y = (h, x) with dx/dt = 0: the adjoint only returns gradients for the state and the
+    parameters, so x must be part of the state.
     """
 
     def __init__(self, field: nn.Module, size: int) -> None:
