@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
+import json
 import pathlib
 import sys
 import time
@@ -27,6 +29,7 @@ import torch
 
 from dreamer import config as configuration
 from dreamer.agent import make_adam, resolve_device
+from dreamer.checkpoint import atomic_write
 from dreamer.replay import load_episode, sample_chunks, save_episode
 from dreamer.trainer import run_episode
 from dreamer.world_model import WorldModel, preprocess
@@ -35,6 +38,7 @@ from models.rssm import gaussian_kl
 
 HORIZONS = (1, 5, 15, 45)
 CONTEXT = 5
+BASELINES = ("copy_last", "mean_image")  # see baseline_errors
 SPLIT_SEEDS = {"train": 100_000, "test": 200_000}  # disjoint env seeds per split
 
 
@@ -137,10 +141,11 @@ def make_config(args: argparse.Namespace, cell: str, task: str, **overrides: Any
 
 def write_csv(rows: list[dict], path: pathlib.Path) -> None:
     keys = list(dict.fromkeys(k for row in rows for k in row))
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, keys)
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, keys)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(path, text.getvalue())
 
 
 def write_markdown(rows: list[dict], group: Sequence[str], path: pathlib.Path) -> str:
@@ -159,7 +164,7 @@ def write_markdown(rows: list[dict], group: Sequence[str], path: pathlib.Path) -
             cells.append(f"{values.mean():.4g} ± {values.std():.2g}")
         lines.append("| " + " | ".join(map(str, key)) + f" | {len(members)} | " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
-    path.write_text(text)
+    atomic_write(path, text)
     return text
 
 
@@ -184,9 +189,22 @@ def plot_lines(rows: list[dict], x: str, y: str, line: str, path: pathlib.Path, 
     plt.close(figure)
 
 
+def settings_of(args: argparse.Namespace) -> str:
+    """What besides (cell, size, N, seed) determines a row: rows of other settings differ."""
+    return (f"task={args.task} updates={args.updates} test_episodes={args.test_episodes} "
+            f"configs={' '.join(args.configs)} overrides={sorted(args.overrides.items())}")
+
+
 def sweep_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
-    """One row per (cell, latent size, N, seed) on args.task, and the baselines' rows."""
-    rows = []
+    """One row per (cell, latent size, N, seed) on args.task, and the baselines' rows.
+
+    Each trained row is saved at once as `--out/rows/<cell>_<key><size>_n<N>_s<seed>.json`
+    (atomically) and reused by a rerun with the same settings, so a study survives a crash
+    and can be split over processes (e.g. one per cell) that share `--out`. Returns every
+    row in `--out/rows` of these settings, so the last process reports on all of them.
+    """
+    folder, settings = args.out / "rows", settings_of(args)
+    folder.mkdir(parents=True, exist_ok=True)
     base = make_config(args, "gru", args.task)
     train = load_dataset(base, args.cache, "train", max(args.train_episodes))
     windows = to_device(eval_windows(load_dataset(base, args.cache, "test", args.test_episodes),
@@ -194,11 +212,14 @@ def sweep_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
     action_dim = train[0]["action"].shape[-1]
     sizes = [("deter", d) for d in args.deter] if args.deter else [("deter", base.deter)]
     for cell in args.cells:
-        cell_sizes = [("ode_dof", k) for k in args.dof] if args.dof and cell == "ode_hamiltonian" else sizes
-        for key, size in cell_sizes:
+        use_dof = args.dof and cell == "ode_hamiltonian"
+        for key, size in [("ode_dof", k) for k in args.dof] if use_dof else sizes:
             config = make_config(args, cell, args.task, **{key: size})
             for count in args.train_episodes:
                 for seed in args.seeds:
+                    path = folder / f"{cell}_{key}{size}_n{count}_s{seed}.json"
+                    if path.exists() and json.loads(path.read_text())["settings"] == settings:
+                        continue
                     model, seconds = train_world_model(config, train[:count], args.updates, seed,
                                                        device, action_dim)
                     row = {"task": args.task, "cell": cell, "latent": model.rssm.deter_size,
@@ -207,7 +228,10 @@ def sweep_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
                            "train_seconds": seconds}
                     print(", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                     for k, v in row.items()), flush=True)
-                    rows.append(row)
+                    atomic_write(path, json.dumps({**row, "settings": settings}))
+    rows = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    rows = [{k: v for k, v in row.items() if k != "settings"} for row in rows
+            if row["settings"] == settings]
     for count in args.train_episodes:  # one row per N: they are deterministic
         for name, errors in baseline_errors(train[:count], windows).items():
             rows.append({"task": args.task, "cell": name, "latent": 0, "train_episodes": count,
@@ -284,7 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     for r in rows if r["train_episodes"] == max(args.train_episodes) for h in HORIZONS]
     plot_lines(horizon_rows, "horizon", "mse", "cell", args.out / "error_vs_horizon.png",
                f"{args.task}: open-loop MSE vs horizon ({max(args.train_episodes)} episodes)")
-    model_rows = [r for r in rows if r["cell"] in args.cells]
+    model_rows = [r for r in rows if r["cell"] not in BASELINES]
     if len({r["latent"] for r in model_rows}) > 1:
         plot_lines(model_rows, "latent", "mse_h15", "cell", args.out / "error_vs_latent.png",
                    f"{args.task}: open-loop MSE at h=15 vs latent size")

@@ -82,3 +82,22 @@ def test_config_overrides_are_checked(tmp_path, capsys):
     assert wmstudy.main(["--batch_sise", "8", "--out", str(tmp_path)]) == 2
     assert "unknown config key --batch_sise" in capsys.readouterr().err
     assert wmstudy.main(["--batch_size", "eight", "--out", str(tmp_path)]) == 2
+
+
+def test_rerun_reuses_saved_rows_and_processes_can_share_out(tmp_path):
+    def study(cell, updates=2):
+        return wmstudy.main(["--task", "dmc_pendulum_swingup", "--cells", cell,
+                             "--train-episodes", "1", "--test-episodes", "1", "--seeds", "0",
+                             "--updates", str(updates), "--configs", "defaults", "debug",
+                             "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out"),
+                             "--device", "cpu"])
+    assert study("gru") == 0
+    saved = tmp_path / "out" / "rows" / "gru_deter16_n1_s0.json"
+    stamp = saved.stat().st_mtime_ns
+    assert study("ode") == 0  # a second "process", same --out
+    assert saved.stat().st_mtime_ns == stamp  # gru's row was not recomputed
+    with open(tmp_path / "out" / "results.csv") as f:
+        cells = {r["cell"] for r in csv.DictReader(f)}
+    assert cells == {"gru", "ode", "copy_last", "mean_image"}  # the report covers both
+    assert study("gru", updates=3) == 0
+    assert saved.stat().st_mtime_ns != stamp  # other settings: recomputed, not reused
