@@ -1,10 +1,11 @@
 """`make bench`: update time per variant, preset and precision, against the machine's peak.
 
 Everything is measured in one process on the current machine, side by side, and reported
-as ratios (absolute times on a shared machine drift). Prints a table and writes JSON
-(default `bench/results.json`). Runs on CUDA when available, else CPU.
+as ratios (absolute times on a shared machine drift): the variants of a preset run
+interleaved, round by round, and each ratio is the median of per-round ratios. Prints a
+table and writes JSON (default `bench/results.json`). Runs on CUDA when available, else CPU.
 
-    python bench/bench.py [--reps 3] [--quick] [--out bench/results.json]
+    python bench/bench.py [--reps 3] [--cpu-reps 7] [--quick] [--out bench/results.json]
 """
 from __future__ import annotations
 
@@ -40,16 +41,30 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
+def seconds(fn: Callable[[], Any], device: torch.device) -> float:
+    sync(device)
+    start = time.perf_counter()
+    fn()
+    sync(device)
+    return time.perf_counter() - start
+
+
 def median_seconds(fn: Callable[[], Any], reps: int, device: torch.device) -> float:
     fn()  # warm-up (allocations, oneDNN kernel selection)
-    times = []
+    return statistics.median(seconds(fn, device) for _ in range(reps))
+
+
+def interleaved_seconds(fns: dict[str, Callable[[], Any]], reps: int,
+                        device: torch.device) -> dict[str, list[float]]:
+    """Seconds of each fn over `reps` rounds; each round runs every fn once, so that all of
+    them see the same load on a shared machine and per-round ratios cancel its drift."""
+    for fn in fns.values():
+        fn()  # warm-up (allocations, oneDNN kernel selection)
+    times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(reps):
-        sync(device)
-        start = time.perf_counter()
-        fn()
-        sync(device)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        for name, fn in fns.items():
+            times[name].append(seconds(fn, device))
+    return times
 
 
 def matmul_peak(dtype: torch.dtype, device: torch.device, size: int = 2048) -> float:
@@ -57,8 +72,8 @@ def matmul_peak(dtype: torch.dtype, device: torch.device, size: int = 2048) -> f
     a = torch.randn(size, size, device=device, dtype=dtype)
     b = torch.randn(size, size, device=device, dtype=dtype)
     reps = 10 if device.type == "cpu" else 200
-    seconds = median_seconds(lambda: [a @ b for _ in range(reps)], 3, device) / reps
-    return 2 * size ** 3 / seconds / 1e12
+    per_matmul = median_seconds(lambda: [a @ b for _ in range(reps)], 3, device) / reps
+    return 2 * size ** 3 / per_matmul / 1e12
 
 
 def synthetic_batch(config: Any, device: torch.device) -> dict[str, torch.Tensor]:
@@ -70,11 +85,9 @@ def synthetic_batch(config: Any, device: torch.device) -> dict[str, torch.Tensor
     return {k: v.to(device) for k, v in batch.items()}
 
 
-def bench_update(preset: str, variant: str, precision: str, overrides: dict[str, Any],
-                 reps: int, device: torch.device, count_flops: bool) -> dict[str, float]:
-    """Median seconds of a full update and of its world-model part; world-model FLOPs
-    (`count_flops`: FlopCounterMode's module hooks do not support the Hamiltonian field's
-    nested autograd.grad, and the FLOPs only serve the gru MFU)."""
+def update_steps(preset: str, variant: str, precision: str, overrides: dict[str, Any],
+                 device: torch.device) -> dict[str, Callable[[], Any]]:
+    """A full agent update and its world-model part on a fixed synthetic batch."""
     config = configuration.compose(["defaults", preset] if preset != "defaults" else ["defaults"],
                                    variant, {"precision": PRECISIONS[precision], **overrides})
     torch.manual_seed(0)
@@ -88,22 +101,39 @@ def bench_update(preset: str, variant: str, precision: str, overrides: dict[str,
         loss.backward()
         agent.optimizers["model"].step()
 
-    total = median_seconds(lambda: agent.update(batch), reps, device)
-    world_model = median_seconds(world_model_step, reps, device)
-    flops = float("nan")
-    if count_flops:
-        with FlopCounterMode(display=False) as counter:
-            world_model_step()
-        flops = float(counter.get_total_flops())
-    if device.type == "cuda":
-        torch.cuda.reset_peak_memory_stats()
-        agent.update(batch)
-    memory = (torch.cuda.max_memory_allocated() if device.type == "cuda"
-              else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
-    return {"update": total, "world_model": world_model,
-            "behavior": max(total - world_model, 0.0),
-            "world_model_flops": flops,
-            "peak_memory_mb": memory / 2 ** 20}
+    return {"update": lambda: agent.update(batch), "world_model": world_model_step}
+
+
+def bench_preset(preset: str, variants: list[tuple[str, str, dict]], precision: str, reps: int,
+                 device: torch.device) -> dict[str, dict[str, Any]]:
+    """Per variant label: median seconds of the update, its world-model part and the rest
+    (`behavior`), the median per-round ratio of the update to gru's, the peak memory, and,
+    for gru, the world-model FLOPs. All variants run interleaved, round by round."""
+    steps = {label: update_steps(preset, variant, precision, overrides, device)
+             for label, variant, overrides in variants}
+    times = {key: interleaved_seconds({label: s[key] for label, s in steps.items()}, reps, device)
+             for key in ("update", "world_model")}
+    # FlopCounterMode's module hooks do not support the Hamiltonian field's nested
+    # autograd.grad, and the FLOPs only serve the gru MFU.
+    with FlopCounterMode(display=False) as counter:
+        steps["gru"]["world_model"]()
+    entries = {}
+    for label in steps:
+        update, world_model = (statistics.median(times[key][label])
+                               for key in ("update", "world_model"))
+        ratios = [t / g for t, g in zip(times["update"][label], times["update"]["gru"])]
+        if device.type == "cuda":
+            torch.cuda.reset_peak_memory_stats()
+            steps[label]["update"]()
+        memory = (torch.cuda.max_memory_allocated() if device.type == "cuda"  # CPU: the
+                  else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)  # process's so far
+        entries[label] = {"update": update, "world_model": world_model,
+                          "behavior": max(update - world_model, 0.0),
+                          "ratio_to_gru": statistics.median(ratios),
+                          "world_model_flops": (float(counter.get_total_flops())
+                                                if label == "gru" else float("nan")),
+                          "peak_memory_mb": memory / 2 ** 20}
+    return entries
 
 
 def env_fps(frames: int, rounds: int = 5) -> dict[str, float]:
@@ -149,12 +179,14 @@ def pick(timings: dict, key: str) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--reps", type=int, default=3, help="timed repetitions per entry")
-    parser.add_argument("--quick", action="store_true", help="cpu preset only, 1 rep")
+    parser.add_argument("--reps", type=int, default=3,
+                        help="timed rounds at the defaults preset")
+    parser.add_argument("--cpu-reps", type=int, default=7, help="timed rounds at the cpu preset")
+    parser.add_argument("--quick", action="store_true", help="cpu preset only, 1 round")
     parser.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
     args = parser.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    reps = 1 if args.quick else args.reps
+    reps, cpu_reps = (1, 1) if args.quick else (args.reps, args.cpu_reps)
     name = torch.cuda.get_device_name() if device.type == "cuda" else platform.processor() or "cpu"
     print(f"device: {device} ({name}), torch {torch.__version__}, threads {torch.get_num_threads()}",
           flush=True)
@@ -172,24 +204,21 @@ def main() -> int:
                        ("ode_rk4_4", "ode", {"ode_steps": 4}),
                        ("ode_euler_1", "ode", {"ode_method": "euler"}),
                        ("ode_dopri5", "ode", {"ode_method": "dopri5"})]
-    plan = [("cpu", main_variants + solver_variants)]
+    plan = [("cpu", main_variants + solver_variants, cpu_reps)]
     if not args.quick:
-        plan.append(("defaults", main_variants[:3]))
-    rows, timings = [], {}
-    for preset, variants in plan:
-        for label, variant, overrides in variants:
-            for precision in PRECISIONS:
-                entry = bench_update(preset, variant, precision, overrides, reps, device,
-                                     count_flops=label == "gru")
+        plan.append(("defaults", main_variants[:3], reps))
+    timings: dict[str, dict[str, dict[str, Any]]] = {}
+    for preset, variants, preset_reps in plan:
+        for precision in PRECISIONS:
+            for label, entry in bench_preset(preset, variants, precision, preset_reps,
+                                             device).items():
                 timings.setdefault(label, {}).setdefault(preset, {})[precision] = entry
                 print(f"  {preset:8s} {label:16s} {precision}: update {entry['update']:.3f} s "
-                      f"(world model {entry['world_model']:.3f} s)", flush=True)
+                      f"(world model {entry['world_model']:.3f} s), "
+                      f"{entry['ratio_to_gru']:.2f}x gru", flush=True)
     for key in ("update", "world_model", "behavior"):
         results[f"{key}_seconds"] = pick(timings, key)
-    results["ratio_to_gru"] = {v: {p: {q: s / results["update_seconds"]["gru"][p][q]
-                                       for q, s in by_q.items()}
-                                   for p, by_q in by_p.items()}
-                               for v, by_p in results["update_seconds"].items()}
+    results["ratio_to_gru"] = pick(timings, "ratio_to_gru")  # median of per-round ratios
     results["bf16_speedup"] = {p: by_q["fp32"] / by_q["bf16"]
                                for p, by_q in results["update_seconds"]["gru"].items()}
     results["world_model_mfu"] = {

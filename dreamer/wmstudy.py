@@ -99,7 +99,7 @@ def baseline_errors(train: list[dict], windows: dict[str, torch.Tensor]) -> dict
     truth = preprocess(windows["image"])
     mean_reward = float(np.mean([e["reward"][1:].mean() for e in train]))
     reward = torch.full_like(windows["reward"], mean_reward)
-    mean_image = preprocess(torch.from_numpy(np.mean([e["image"].mean(0) for e in train], 0)))
+    mean_image = preprocess(torch.from_numpy(np.mean([e["image"].mean(0) for e in train], 0)).float())
     predictions = {"copy_last": truth[:, CONTEXT - 1:CONTEXT].expand_as(truth),
                    "mean_image": mean_image.to(truth.device).expand_as(truth)}
     return {name: {**prediction_errors(image, truth, reward, windows["reward"]),

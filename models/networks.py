@@ -11,6 +11,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from models.convs import PatchGradConv2d, TransposedConv2d
+
 ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "softplus": nn.Softplus}
 
 
@@ -44,7 +46,8 @@ class ConvEncoder(nn.Module):
         channels = [3, depth, 2 * depth, 4 * depth, 8 * depth]
         layers: list[nn.Module] = []
         for cin, cout in zip(channels[:-1], channels[1:]):
-            layers += [nn.Conv2d(cin, cout, 4, stride=2), nn.ReLU(inplace=True)]
+            conv = PatchGradConv2d if cout == channels[-1] else nn.Conv2d  # 2x2 output
+            layers += [conv(cin, cout, 4, stride=2), nn.ReLU(inplace=True)]
         self.net = glorot_(nn.Sequential(*layers))
         self.embed_size = 32 * depth
 
@@ -70,9 +73,9 @@ class ConvDecoder(nn.Module):
         self.first = nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2)
         self.net = nn.Sequential(
             nn.ReLU(inplace=True),
-            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(inplace=True),
-            nn.ConvTranspose2d(2 * depth, depth, 6, stride=2), nn.ReLU(inplace=True),
-            nn.ConvTranspose2d(depth, 3, 6, stride=2))
+            TransposedConv2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(inplace=True),
+            TransposedConv2d(2 * depth, depth, 6, stride=2), nn.ReLU(inplace=True),
+            TransposedConv2d(depth, 3, 6, stride=2))
         glorot_(self)
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
