@@ -110,10 +110,11 @@ class Dreamer(nn.Module):
             state = (rssm.initial(image.shape[0], self.device),
                      torch.zeros(image.shape[0], self.action_dim, device=self.device))
         latent, action = state
-        with self.autocast():
-            embed = self.world_model.encoder(preprocess(image))
-            latent, _ = rssm.obs_step(latent, action, embed)
-            dist = self.behavior.actor(RSSM.feat(latent))
+        # fp32 even with precision bf16: at a few frames per call bf16 only adds per-op
+        # cost (CPU, one frame: 2.4 -> 1.4 ms per act in fp32).
+        embed = self.world_model.encoder(preprocess(image))
+        latent, _ = rssm.obs_step(latent, action, embed)
+        dist = self.behavior.actor(RSSM.feat(latent))
         if explore:
             action = dist.rsample()[0]
             action = (action + self.config.expl_noise * torch.randn_like(action)).clamp(-1, 1)

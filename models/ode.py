@@ -146,9 +146,10 @@ class ODECell(DeterministicCell):
         self.size = size
         self.dynamics = Dynamics(field, size)
         self.register_buffer("times", torch.tensor([0.0, tau]), persistent=False)
+        self.register_buffer("fractions", torch.linspace(0.0, 1.0, steps + 1), persistent=False)
         self.solver: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol}
-        if method in FIXED_STEP_METHODS:
-            self.solver["options"] = {"step_size": tau / steps}
+        if method in FIXED_STEP_METHODS:  # `steps` equal steps of tau / steps
+            self.solver["options"] = {"grid_constructor": self._grid}
         self.adjoint = adjoint
         self._calls, self._seconds = 0, 0.0
 
@@ -166,11 +167,15 @@ class ODECell(DeterministicCell):
         return cls(fields[config.ode_field](), size, config.ode_tau, config.ode_method,
                    config.ode_steps, config.ode_rtol, config.ode_atol, config.ode_adjoint)
 
+    def _grid(self, func: Any, y0: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The fixed-step time grid from t[0] to t[-1] (torchdiffeq's `grid_constructor`:
+        the same grid as `step_size`, without its per-call arange, ceil and host sync)."""
+        return t[0] + (t[-1] - t[0]) * self.fractions
+
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         start = time.perf_counter()
-        x = x.to(h.dtype)  # x may be bf16 under autocast
         if self.adjoint:
-            y0 = torch.cat([h, x], -1)
+            y0 = torch.cat([h, x.to(h.dtype)], -1)  # x may be bf16 under autocast
             h = odeint_adjoint(self.dynamics, y0, self.times, **self.solver)[-1][..., :self.size]
         else:
             self.dynamics.context = self.dynamics.field.condition(x)

@@ -106,13 +106,18 @@ class RSSM(nn.Module):
         """Filter a sequence: embed [B, T, E], action [B, T, A] (action[:, t] led to obs t).
 
         Returns (posterior, prior), each a State of [B, T, ...].
+
+        The filter runs in fp32 even under bf16 autocast: each step has only B rows, too few
+        for bf16 to pay (on CPU a small bf16 matmul costs ~5x its fp32 one: 21 vs 4 us at
+        16 x 100 x 100; the update at the cpu and defaults presets got ~10% faster).
         """
         state = self.initial(embed.shape[0], embed.device) if state is None else state
         posts, priors = [], []
-        for embed_t, action_t in zip(embed.unbind(1), action.unbind(1)):  # unbind: one
-            state, prior = self.obs_step(state, action_t, embed_t)  # gradient stack, not T adds
-            posts.append(state)
-            priors.append(prior)
+        with torch.autocast(embed.device.type, enabled=False):
+            for embed_t, action_t in zip(embed.unbind(1), action.unbind(1)):  # unbind: one
+                state, prior = self.obs_step(state, action_t, embed_t)  # grad stack, not T adds
+                posts.append(state)
+                priors.append(prior)
         return stack_states(posts), stack_states(priors)
 
     def imagine(self, action: torch.Tensor, state: State) -> State:

@@ -45,6 +45,17 @@ def test_act_explore_and_mode(make_config):
     assert torch.equal(previous, mode) and latent.deter.shape == (3, config.deter)
 
 
+def test_act_runs_in_fp32_with_precision_bf16(make_config):
+    image = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
+    actions = []
+    for precision in ("32", "bf16"):
+        torch.manual_seed(0)
+        agent = Dreamer(make_config(precision=precision), 2, torch.device("cpu"))
+        actions.append(agent.act(image, None, explore=False)[0])
+    assert actions[1].dtype == torch.float32
+    torch.testing.assert_close(actions[1], actions[0], rtol=0, atol=0)
+
+
 def test_bf16_update_is_finite_and_close_to_fp32(make_config, batch_for):
     losses = {}
     for precision in ("32", "bf16"):

@@ -20,6 +20,24 @@ def test_observe_shapes_and_std_floor():
     torch.testing.assert_close(post.deter, prior.deter)  # posterior reuses the prior's h
 
 
+def test_observe_runs_in_fp32_under_bf16_autocast():
+    rssm = make_rssm()
+    embed, action = torch.randn(3, 6, 32), torch.randn(3, 6, 2)
+    torch.manual_seed(0)
+    expected, _ = rssm.observe(embed, action)
+    torch.manual_seed(0)
+    with torch.autocast("cpu", torch.bfloat16):
+        post, _ = rssm.observe(embed.bfloat16(), action)  # an encoder's bf16 embedding
+    for got, want in zip(post, expected):
+        assert got.dtype == torch.float32
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-2)  # embed rounded to bf16 only
+    torch.manual_seed(0)
+    with torch.autocast("cpu", torch.bfloat16):
+        exact, _ = rssm.observe(embed, action)
+    for got, want in zip(exact, expected):
+        torch.testing.assert_close(got, want, rtol=0, atol=0)
+
+
 def test_imagine_continues_observe_consistently():
     """With the same noise, imagining from a posterior state equals stepping the prior."""
     torch.manual_seed(0)
