@@ -57,13 +57,16 @@ def median_seconds(fn: Callable[[], Any], reps: int, device: torch.device) -> fl
 def interleaved_seconds(fns: dict[str, Callable[[], Any]], reps: int,
                         device: torch.device) -> dict[str, list[float]]:
     """Seconds of each fn over `reps` rounds; each round runs every fn once, so that all of
-    them see the same load on a shared machine and per-round ratios cancel its drift."""
+    them see the same load on a shared machine and per-round ratios cancel its drift. The
+    order rotates from round to round, so that no fn always runs first."""
     for fn in fns.values():
         fn()  # warm-up (allocations, oneDNN kernel selection)
-    times: dict[str, list[float]] = {name: [] for name in fns}
-    for _ in range(reps):
-        for name, fn in fns.items():
-            times[name].append(seconds(fn, device))
+    names = list(fns)
+    times: dict[str, list[float]] = {name: [] for name in names}
+    for round_ in range(reps):
+        shift = round_ % len(names)
+        for name in names[shift:] + names[:shift]:
+            times[name].append(seconds(fns[name], device))
     return times
 
 

@@ -53,6 +53,7 @@ class DMCEnv:
         self._env = _suite().load(domain, task, task_kwargs={"random": seed})
         self._size = size
         self._camera = camera if camera is not None else (2 if domain == "quadruped" else 0)
+        self._renderer: Any = None  # one dm_control Camera for all frames, made at the first
         if render_quality == "fast":  # must be set before the first render creates contexts
             quality = self._env.physics.model.vis.quality
             quality.shadowsize = 0
@@ -63,8 +64,12 @@ class DMCEnv:
         self.action_dim = int(spec.shape[0])
 
     def _obs(self) -> dict[str, np.ndarray]:
-        try:
-            frame = self._env.physics.render(self._size, self._size, camera_id=self._camera)
+        try:  # physics.render() builds a Camera per frame: ~1.7 ms, 40% of a fast frame
+            if self._renderer is None:
+                from dm_control.mujoco import Camera
+                self._renderer = Camera(self._env.physics, self._size, self._size,
+                                        camera_id=self._camera)
+            frame = self._renderer.render()
         except Exception as error:
             raise RenderingError(RENDER_HELP.format(
                 gl=os.environ.get("MUJOCO_GL"), error=f"{type(error).__name__}: {error}")) from None

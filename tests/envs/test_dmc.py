@@ -45,6 +45,18 @@ def test_fast_render_same_shape_differs_only_in_shading():
     assert difference.mean() < 20  # ... but it is the same scene
 
 
+def test_frames_follow_the_physics_and_equal_physics_render():
+    env = DMCEnv("dmc_walker_walk", 64, seed=0, render_quality="fast")
+    first = env.reset()["image"]
+    action = np.ones(env.action_dim, np.float32)
+    for _ in range(10):
+        image = env.step(action)[0]["image"]
+    assert np.abs(image.astype(int) - first.astype(int)).mean() > 0  # the walker moved
+    expected = env.physics.render(64, 64, camera_id=0).transpose(2, 0, 1)
+    np.testing.assert_array_equal(image, expected)
+    assert not np.shares_memory(image, env.step(action)[0]["image"])  # frames are copies
+
+
 def test_invalid_gl_backend_is_a_clear_error():
     code = "from envs import DMCEnv; DMCEnv('dmc_cartpole_balance').reset()"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
