@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from dreamer import config as configuration  # noqa: E402
 from dreamer.agent import Dreamer  # noqa: E402
 from dreamer.checkpoint import atomic_write  # noqa: E402
+from dreamer.memory import keep_freed_memory  # noqa: E402
 from dreamer.trainer import run_episode  # noqa: E402
 from envs import DMCEnv, make_env  # noqa: E402
 
@@ -193,8 +194,10 @@ def main() -> int:
     name = torch.cuda.get_device_name() if device.type == "cuda" else platform.processor() or "cpu"
     print(f"device: {device} ({name}), torch {torch.__version__}, threads {torch.get_num_threads()}",
           flush=True)
+    # As train.py runs by default: freed memory stays in the process (dreamer/memory.py).
+    kept = configuration.compose(["defaults"]).keep_freed_memory and keep_freed_memory()
     results: dict[str, Any] = {"device": f"{device} ({name})", "torch": torch.__version__,
-                               "threads": torch.get_num_threads()}
+                               "threads": torch.get_num_threads(), "keep_freed_memory": kept}
     results["peak_tflops"] = {"fp32": matmul_peak(torch.float32, device),
                               "bf16": matmul_peak(torch.bfloat16, device)}
     print(f"matmul peak: fp32 {results['peak_tflops']['fp32']:.2f} TFLOP/s, "

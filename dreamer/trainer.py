@@ -18,6 +18,7 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import Dreamer, resolve_device
+from dreamer.memory import keep_freed_memory
 from dreamer.logger import Logger
 from dreamer.replay import Replay
 from envs import make_env
@@ -60,6 +61,8 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.device = resolve_device(config.device)
+        if config.keep_freed_memory:
+            keep_freed_memory()
         self.env = make_env(config, config.seed)
         self.eval_env = make_env(config, config.seed + 10_000)
         self.env.reset()  # renders once: a broken GL setup fails here, before any write

@@ -29,6 +29,7 @@ import torch
 
 from dreamer import config as configuration
 from dreamer.agent import make_adam, resolve_device
+from dreamer.memory import keep_freed_memory
 from dreamer.checkpoint import atomic_write
 from dreamer.replay import load_episode, sample_chunks, save_episode
 from dreamer.trainer import run_episode
@@ -283,10 +284,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args.overrides = configuration.parse_overrides(rest, configuration.load_blocks()["defaults"])
         device = resolve_device(args.device)
-        make_config(args, "gru", args.task)
+        config = make_config(args, "gru", args.task)
     except (configuration.ConfigError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    if config.keep_freed_memory:
+        keep_freed_memory()
     args.out.mkdir(parents=True, exist_ok=True)
     if args.transfer_from:
         rows = transfer_rows(args, device)

@@ -1,6 +1,8 @@
+import pytest
 import torch
+from torch.nn import functional as F
 
-from dreamer.world_model import preprocess
+from dreamer.world_model import SquaredError, preprocess
 
 
 def test_preprocess_values_and_channels_last_layout():
@@ -13,3 +15,26 @@ def test_preprocess_values_and_channels_last_layout():
     frames = pixels.reshape(-1, 3, 64, 64)  # a view: the frames are stored channels-last
     assert frames.data_ptr() == pixels.data_ptr()
     assert frames.is_contiguous(memory_format=torch.channels_last)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.bfloat16])
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_squared_error_equals_mse_loss_sum(dtype, channels_last):
+    torch.manual_seed(0)
+    pred = torch.randn(6, 3, 8, 8, dtype=torch.float64)
+    target = torch.randn(6, 3, 8, 8)
+    if channels_last:
+        pred = pred.contiguous(memory_format=torch.channels_last)
+        target = target.contiguous(memory_format=torch.channels_last)
+    pred = pred.to(dtype).view(2, 3, 3, 8, 8).requires_grad_()  # [B, T, C, H, W] views
+    target = target.view(2, 3, 3, 8, 8)
+    loss = SquaredError.apply(pred, target)
+    (grad,) = torch.autograd.grad(3.0 * loss, pred)
+    reference = pred.detach().double().requires_grad_()
+    expected = F.mse_loss(reference, target.double(), reduction="sum")
+    (expected_grad,) = torch.autograd.grad(3.0 * expected, reference)
+    assert loss.dtype == torch.float32 and grad.dtype == dtype
+    assert grad.stride() == pred.stride()
+    torch.testing.assert_close(loss.double(), expected, rtol=1e-5, atol=0)
+    torch.testing.assert_close(grad.double(), expected_grad,
+                               rtol=1e-2 if dtype == torch.bfloat16 else 1e-6, atol=1e-2)
