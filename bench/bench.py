@@ -111,8 +111,9 @@ def update_steps(preset: str, variant: str, precision: str, overrides: dict[str,
 def bench_preset(preset: str, variants: list[tuple[str, str, dict]], precision: str, reps: int,
                  device: torch.device) -> dict[str, dict[str, Any]]:
     """Per variant label: median seconds of the update, its world-model part and the rest
-    (`behavior`), the median per-round ratio of the update to gru's, the peak memory, and,
-    for gru, the world-model FLOPs. All variants run interleaved, round by round."""
+    (`behavior`), the median per-round ratio of the update to gru's, on CUDA the peak memory
+    of an update, and, for gru, the world-model FLOPs. All variants run interleaved, round by
+    round."""
     steps = {label: update_steps(preset, variant, precision, overrides, device)
              for label, variant, overrides in variants}
     times = {key: interleaved_seconds({label: s[key] for label, s in steps.items()}, reps, device)
@@ -126,17 +127,17 @@ def bench_preset(preset: str, variants: list[tuple[str, str, dict]], precision: 
         update, world_model = (statistics.median(times[key][label])
                                for key in ("update", "world_model"))
         ratios = [t / g for t, g in zip(times["update"][label], times["update"]["gru"])]
+        memory = float("nan")  # on CPU only the process's high-water mark is known (main)
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats()
             steps[label]["update"]()
-        memory = (torch.cuda.max_memory_allocated() if device.type == "cuda"  # CPU: the
-                  else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)  # process's so far
+            memory = torch.cuda.max_memory_allocated() / 2 ** 20
         entries[label] = {"update": update, "world_model": world_model,
                           "behavior": max(update - world_model, 0.0),
                           "ratio_to_gru": statistics.median(ratios),
                           "world_model_flops": (float(counter.get_total_flops())
                                                 if label == "gru" else float("nan")),
-                          "peak_memory_mb": memory / 2 ** 20}
+                          "peak_memory_mb": memory}
     return entries
 
 
@@ -234,6 +235,7 @@ def main() -> int:
         p: {q: e["world_model_flops"] / e["world_model"] / 1e12 for q, e in by_q.items()}
         for p, by_q in timings["gru"].items()}
     results["peak_memory_mb"] = pick(timings, "peak_memory_mb")
+    results["process_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     frames = 200 if args.quick else 1000
     results["env_fps"] = env_fps(frames)
     results["fast_render_speedup"] = results["env_fps"]["fast"] / results["env_fps"]["paper"]
@@ -266,6 +268,10 @@ def print_table(results: dict[str, Any]) -> None:
           f"frames/s ({results['fast_render_speedup']:.1f}x)")
     print(f"collection (agent acting, cpu preset, fast render): "
           f"{results['collect_env_steps_per_second']:.0f} env steps/s")
+    print(f"peak memory: process RSS {results['process_peak_rss_mb']:.0f} MB"
+          + ("" if results["device"].startswith("cpu") else
+             f"; gru defaults bf16 update {results['peak_memory_mb']['gru']['defaults']['bf16']:.0f}"
+             " MB allocated"))
 
 
 if __name__ == "__main__":

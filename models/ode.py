@@ -56,21 +56,14 @@ class ConditionedMLP(nn.Module):
         return self.input_in(x)
 
     def forward(self, state: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        return self.rest(self.state_in(state) + context)
+        return self.rest(torch.addmm(context, state, self.state_in.weight.t()))
 
 
-class MLPField(nn.Module):
+class MLPField(ConditionedMLP):
     """dh/dt = MLP([h, x]): h [B, size], context = condition(x [B, input_size]) -> [B, size]."""
 
     def __init__(self, size: int, input_size: int, hidden: int, layers: int, act: str) -> None:
-        super().__init__()
-        self.net = ConditionedMLP(size, input_size, hidden, layers, size, act)
-
-    def condition(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net.condition(x)
-
-    def forward(self, h: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        return self.net(h, context)
+        super().__init__(size, input_size, hidden, layers, size, act)
 
 
 class HamiltonianField(nn.Module):

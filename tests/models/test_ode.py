@@ -26,7 +26,7 @@ def rotation_generator() -> torch.Tensor:
 
 def test_zero_field_returns_h_unchanged():
     field = MLPField(8, 5, 16, 2, "elu")
-    nn.init.zeros_(field.net.rest[-1].weight)
+    nn.init.zeros_(field.rest[-1].weight)
     cell = ODECell(field, 8, tau=1.0, method="rk4", steps=3)
     h = torch.randn(4, 8)
     torch.testing.assert_close(cell(torch.randn(4, 5), h), h, rtol=0, atol=0)
@@ -91,14 +91,14 @@ def test_gradients_reach_the_actions_through_an_imagined_rollout(field, adjoint)
 def test_adjoint_gradients_match_direct_backprop():
     torch.manual_seed(0)
     field = MLPField(6, 4, 16, 2, "tanh")
-    nn.init.normal_(field.net.rest[-1].weight, std=0.3)
+    nn.init.normal_(field.rest[-1].weight, std=0.3)
     grads = []
     for adjoint in (False, True):
         cell = ODECell(field, 6, method="rk4", steps=4, adjoint=adjoint)
         x = torch.linspace(-1, 1, 12).reshape(3, 4).requires_grad_()
         h = torch.linspace(-0.5, 0.5, 18).reshape(3, 6).requires_grad_()
         cell(x, h).square().sum().backward()
-        grads.append((x.grad, h.grad, field.net.state_in.weight.grad.clone()))
+        grads.append((x.grad, h.grad, field.state_in.weight.grad.clone()))
         field.zero_grad()
     for direct, adjoint in zip(*grads):
         torch.testing.assert_close(direct, adjoint, rtol=1e-4, atol=1e-5)
