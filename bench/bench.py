@@ -71,13 +71,19 @@ def interleaved_seconds(fns: dict[str, Callable[[], Any]], reps: int,
     return times
 
 
-def matmul_peak(dtype: torch.dtype, device: torch.device, size: int = 2048) -> float:
-    """Measured TFLOP/s of a square matmul in `dtype`."""
+def matmul_work(dtype: torch.dtype, device: torch.device,
+                size: int = 2048) -> tuple[Callable[[], Any], float]:
+    """A batch of square matmuls in `dtype` and its FLOPs: the machine's peak, timed."""
     a = torch.randn(size, size, device=device, dtype=dtype)
     b = torch.randn(size, size, device=device, dtype=dtype)
     reps = 10 if device.type == "cpu" else 200
-    per_matmul = median_seconds(lambda: [a @ b for _ in range(reps)], 3, device) / reps
-    return 2 * size ** 3 / per_matmul / 1e12
+    return (lambda: [a @ b for _ in range(reps)]), 2.0 * size ** 3 * reps
+
+
+def matmul_peak(dtype: torch.dtype, device: torch.device) -> float:
+    """Measured TFLOP/s of square matmuls in `dtype`."""
+    work, flops = matmul_work(dtype, device)
+    return flops / median_seconds(work, 3, device) / 1e12
 
 
 def synthetic_batch(config: Any, device: torch.device) -> dict[str, torch.Tensor]:
@@ -108,36 +114,59 @@ def update_steps(preset: str, variant: str, precision: str, overrides: dict[str,
     return {"update": lambda: agent.update(batch), "world_model": world_model_step}
 
 
-def bench_preset(preset: str, variants: list[tuple[str, str, dict]], precision: str, reps: int,
-                 device: torch.device) -> dict[str, dict[str, Any]]:
-    """Per variant label: median seconds of the update, its world-model part and the rest
-    (`behavior`), the median per-round ratio of the update to gru's, on CUDA the peak memory
-    of an update, and, for gru, the world-model FLOPs. All variants run interleaved, round by
-    round."""
-    steps = {label: update_steps(preset, variant, precision, overrides, device)
-             for label, variant, overrides in variants}
-    times = {key: interleaved_seconds({label: s[key] for label, s in steps.items()}, reps, device)
-             for key in ("update", "world_model")}
-    # FlopCounterMode's module hooks do not support the Hamiltonian field's nested
-    # autograd.grad, and the FLOPs only serve the gru MFU.
-    with FlopCounterMode(display=False) as counter:
-        steps["gru"]["world_model"]()
-    entries = {}
-    for label in steps:
-        update, world_model = (statistics.median(times[key][label])
-                               for key in ("update", "world_model"))
-        ratios = [t / g for t, g in zip(times["update"][label], times["update"]["gru"])]
+def per_round_median(times: dict, name: str, reference: str) -> float:
+    """Median over rounds of times[name] / times[reference]."""
+    return statistics.median(t / r for t, r in zip(times[name], times[reference]))
+
+
+def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
+                 device: torch.device) -> dict[str, dict[str, dict[str, Any]]]:
+    """{variant label: {precision: entry}} for one preset. An entry holds the median seconds
+    of the update, of its world-model part and of the rest (`behavior`), the median per-round
+    ratio of the update to gru's in the same precision, and on CUDA the peak memory of an
+    update; gru's entries also hold the world-model FLOPs, the per-round median of its
+    FLOP/s over the same round's matmul FLOP/s (`world_model_mfu`: the host's speed drifts)
+    and the per-round bf16 speed-up. All variants and both precisions run interleaved."""
+    steps = {(label, precision): update_steps(preset, variant, precision, overrides, device)
+             for label, variant, overrides in variants for precision in PRECISIONS}
+    matmuls = {precision: matmul_work(dtype, device)
+               for precision, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16))}
+    times = {"update": interleaved_seconds({k: s["update"] for k, s in steps.items()}, reps,
+                                           device),
+             "world_model": interleaved_seconds(
+                 {**{k: s["world_model"] for k, s in steps.items()},
+                  **{("matmul", precision): work for precision, (work, _) in matmuls.items()}},
+                 reps, device)}
+    entries: dict[str, dict[str, dict[str, Any]]] = {}
+    for (label, precision), step in steps.items():
         memory = float("nan")  # on CPU only the process's high-water mark is known (main)
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats()
-            steps[label]["update"]()
+            step["update"]()
             memory = torch.cuda.max_memory_allocated() / 2 ** 20
-        entries[label] = {"update": update, "world_model": world_model,
-                          "behavior": max(update - world_model, 0.0),
-                          "ratio_to_gru": statistics.median(ratios),
-                          "world_model_flops": (float(counter.get_total_flops())
-                                                if label == "gru" else float("nan")),
-                          "peak_memory_mb": memory}
+        update, world_model = (statistics.median(times[key][label, precision])
+                               for key in ("update", "world_model"))
+        entries.setdefault(label, {})[precision] = {
+            "update": update, "world_model": world_model,
+            "behavior": max(update - world_model, 0.0),
+            "ratio_to_gru": per_round_median(times["update"], (label, precision),
+                                             ("gru", precision)),
+            "peak_memory_mb": memory}
+    for precision, (_, matmul_flops) in matmuls.items():
+        # FlopCounterMode's module hooks do not support the Hamiltonian field's nested
+        # autograd.grad; the FLOPs only serve gru's MFU.
+        with FlopCounterMode(display=False) as counter:
+            steps["gru", precision]["world_model"]()
+        flops = float(counter.get_total_flops())
+        peaks = [matmul_flops / t for t in times["world_model"]["matmul", precision]]
+        entries["gru"][precision].update({
+            "world_model_flops": flops,
+            "matmul_tflops": statistics.median(peaks) / 1e12,
+            "world_model_mfu": statistics.median(
+                flops / t / peak for t, peak in zip(times["world_model"]["gru", precision],
+                                                    peaks))})
+    entries["gru"]["bf16"]["bf16_speedup"] = per_round_median(times["update"], ("gru", "fp32"),
+                                                              ("gru", "bf16"))
     return entries
 
 
@@ -216,9 +245,8 @@ def main() -> int:
         plan.append(("defaults", main_variants[:3], reps))
     timings: dict[str, dict[str, dict[str, Any]]] = {}
     for preset, variants, preset_reps in plan:
-        for precision in PRECISIONS:
-            for label, entry in bench_preset(preset, variants, precision, preset_reps,
-                                             device).items():
+        for label, by_precision in bench_preset(preset, variants, preset_reps, device).items():
+            for precision, entry in by_precision.items():
                 timings.setdefault(label, {}).setdefault(preset, {})[precision] = entry
                 print(f"  {preset:8s} {label:16s} {precision}: update {entry['update']:.3f} s "
                       f"(world model {entry['world_model']:.3f} s), "
@@ -226,11 +254,11 @@ def main() -> int:
     for key in ("update", "world_model", "behavior"):
         results[f"{key}_seconds"] = pick(timings, key)
     results["ratio_to_gru"] = pick(timings, "ratio_to_gru")  # median of per-round ratios
-    results["bf16_speedup"] = {p: by_q["fp32"] / by_q["bf16"]
-                               for p, by_q in results["update_seconds"]["gru"].items()}
-    results["world_model_mfu"] = {
-        p: {q: e["world_model_flops"] / e["world_model"] / 1e12 / results["peak_tflops"][q]
-            for q, e in by_q.items()} for p, by_q in timings["gru"].items()}
+    gru = {"gru": timings["gru"]}
+    results["bf16_speedup"] = {p: by_q["bf16"]["bf16_speedup"]  # median per-round ratio
+                               for p, by_q in timings["gru"].items()}
+    results["world_model_mfu"] = pick(gru, "world_model_mfu")["gru"]
+    results["peak_tflops_during"] = pick(gru, "matmul_tflops")["gru"]  # per preset, median
     results["world_model_tflops"] = {
         p: {q: e["world_model_flops"] / e["world_model"] / 1e12 for q, e in by_q.items()}
         for p, by_q in timings["gru"].items()}
@@ -260,9 +288,11 @@ def print_table(results: dict[str, Any]) -> None:
     print(f"\nmatmul peak: fp32 {peak['fp32']:.2f}, bf16 {peak['bf16']:.2f} TFLOP/s")
     for preset, speedup in results["bf16_speedup"].items():
         mfu, tflops = results["world_model_mfu"][preset], results["world_model_tflops"][preset]
+        during = results["peak_tflops_during"][preset]
         print(f"{preset}: bf16 speed-up {speedup:.2f}x; world-model update "
-              f"{tflops['fp32']:.2f} TFLOP/s fp32 ({100 * mfu['fp32']:.0f}% of peak), "
-              f"{tflops['bf16']:.2f} TFLOP/s bf16 ({100 * mfu['bf16']:.0f}% of peak)")
+              f"{tflops['fp32']:.2f} TFLOP/s fp32 ({100 * mfu['fp32']:.0f}% of the matmul peak "
+              f"of the same rounds, {during['fp32']:.2f}), {tflops['bf16']:.2f} TFLOP/s bf16 "
+              f"({100 * mfu['bf16']:.0f}% of {during['bf16']:.2f})")
     fps = results["env_fps"]
     print(f"render (walker 64x64): paper {fps['paper']:.0f} frames/s, fast {fps['fast']:.0f} "
           f"frames/s ({results['fast_render_speedup']:.1f}x)")
