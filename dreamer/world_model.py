@@ -18,7 +18,8 @@ def preprocess(image: torch.Tensor) -> torch.Tensor:
     (the defaults-preset bf16 world-model step: ~2.8 -> 2.4 s). One pass: -0.5 + image / 255.
     """
     pixels = image.movedim(-3, -1).contiguous().movedim(-1, -3)
-    return torch.add(torch.tensor(-0.5, device=image.device), pixels, alpha=1 / 255)
+    offset = torch.full((), -0.5, device=image.device)  # made on the device: no host copy
+    return torch.add(offset, pixels, alpha=1 / 255)
 
 
 def _flat(x: torch.Tensor) -> torch.Tensor:
@@ -31,8 +32,8 @@ class SquaredError(torch.autograd.Function):
     an fp32 target; the gradient comes back in pred's dtype and layout.
 
     Against mse_loss(pred.float(), target): no cast pass, no zero-filled gradient buffer, the
-    difference is reused for the gradient in place (the defaults-preset bf16 world-model
-    step: ~9% faster).
+    difference is reused for the gradient in place (the defaults-preset world-model step:
+    ~5% faster in bf16, ~10% in fp32).
     """
 
     @staticmethod

@@ -53,7 +53,7 @@ class DMCEnv:
         self._env = _suite().load(domain, task, task_kwargs={"random": seed})
         self._size = size
         self._camera = camera if camera is not None else (2 if domain == "quadruped" else 0)
-        self._renderer: Any = None  # one dm_control Camera for all frames, made at the first
+        self._renderer: Any = None  # one dm_control Camera for all frames (first render)
         if render_quality == "fast":  # must be set before the first render creates contexts
             quality = self._env.physics.model.vis.quality
             quality.shadowsize = 0
