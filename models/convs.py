@@ -1,90 +1,162 @@
-"""Conv layers with the same parameters, init and outputs as torch's, and a faster backward
-on CPU (oneDNN), found by profiling the world-model update (bf16, channels_last).
+"""Conv layers (optionally followed by ReLU) with the same parameters, init and outputs as
+torch's, and a faster forward and backward on CPU (oneDNN), found by profiling the
+world-model update (bf16, channels_last).
 
-Both run in the autocast dtype when autocast is on (autocast does not reach into custom
+- Forward: in bf16 on CPU the conv and its ReLU run as one oneDNN kernel (a post-op; the
+  `mkldnn::_convolution_pointwise` ops that Inductor emits), not as a conv and a separate
+  pass over the output (bf16, batch 1250: 21.0 -> 13.0 ms for the encoder's 32 -> 64 conv).
+- Backward: the ReLU mask runs over a flat view of the memory (2x faster than the 4-D op for
+  bf16 channels_last), transposed convs take the bias gradient as a plain sum, and the
+  encoder's last conv takes its weight gradient as one patch matmul.
+- `FlopCounterMode` counts the fused ops as the convs they compute.
+
+All run in the autocast dtype when autocast is on (autocast does not reach into custom
 autograd functions); the parameters keep their fp32 gradients.
 """
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
 
 import torch
 from torch import nn
 from torch.nn import functional as F
+from torch.utils.flop_counter import conv_flop_count, register_flop_formula
+
+FUSED = {False: torch.ops.mkldnn._convolution_pointwise,  # by `transposed`
+         True: torch.ops.mkldnn._convolution_transpose_pointwise}
+
+
+@register_flop_formula(list(FUSED.values()))
+def _fused_conv_flops(x_shape: Any, w_shape: Any, *args: Any, out_shape: Any = None,
+                      **kwargs: Any) -> int:
+    """FlopCounterMode's count for the fused ops (the unary overloads called here): that of
+    the conv they compute. After X and W the transposed op has 9 arguments, the other 8."""
+    return conv_flop_count(x_shape, w_shape, out_shape, transposed=len(args) == 9)
+
+
+def conv_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, stride: int,
+             transposed: bool, relu: bool) -> torch.Tensor:
+    """relu(conv(x)) (or conv(x)), no padding; one oneDNN kernel for bf16 on CPU (fp32 gained
+    nothing fused, and the decoder's 128 -> 64 transposed conv ran 4x slower). Under
+    torch.compile the plain ops: Inductor fuses them itself."""
+    cpu_bf16 = x.device.type == "cpu" and x.dtype == torch.bfloat16
+    if relu and cpu_bf16 and not torch.compiler.is_compiling():
+        padding = [[0, 0], [0, 0]] if transposed else [[0, 0]]  # (output_)padding
+        return FUSED[transposed].default(x, weight, bias, *padding, [stride] * 2, [1, 1], 1,
+                                         "relu", [], "")
+    out = (F.conv_transpose2d if transposed else F.conv2d)(x, weight, bias, stride=stride)
+    return out.relu_() if relu else out
+
+
+def relu_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """grad * (out > 0); over flat views when both are channels_last (one contiguous run
+    each: 2x faster than the 4-D op for bf16 here)."""
+    dense = [t.dim() == 4 and t.is_contiguous(memory_format=torch.channels_last)
+             for t in (grad, out)]
+    if not all(dense):
+        return torch.ops.aten.threshold_backward(grad, out, 0)
+    flat = torch.ops.aten.threshold_backward(grad.permute(0, 2, 3, 1).reshape(-1),
+                                             out.permute(0, 2, 3, 1).reshape(-1), 0)
+    return flat.view(grad.permute(0, 2, 3, 1).shape).permute(0, 3, 1, 2)
 
 
 class _Conv(torch.autograd.Function):
-    """`conv(x, weight, bias, stride=stride)` (no padding); subclasses give the backward."""
+    """`conv_act(x, weight, bias, stride, transposed, relu)`; the backward takes the ReLU
+    mask from the saved output and the gradients from oneDNN's conv backward."""
 
     @staticmethod
     def forward(ctx: Any, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor,
-                stride: int, conv: Callable[..., torch.Tensor]) -> torch.Tensor:
-        ctx.save_for_backward(x, weight)
-        ctx.stride = stride
-        return conv(x, weight, bias, stride=stride)
+                stride: int, transposed: bool, relu: bool) -> torch.Tensor:
+        out = conv_act(x, weight, bias, stride, transposed, relu)
+        ctx.save_for_backward(x, weight, out if relu else None)
+        ctx.stride, ctx.transposed = stride, transposed
+        return out
+
+    @classmethod
+    def backward(cls, ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        x, weight, out = ctx.saved_tensors
+        if out is not None:
+            grad = relu_backward(grad, out)
+        return *cls.conv_grads(ctx, grad, x, weight, ctx.needs_input_grad[:3]), None, None, None
+
+    @staticmethod
+    def conv_grads(ctx: Any, grad: torch.Tensor, x: torch.Tensor, weight: torch.Tensor,
+                   needs: tuple[bool, ...]) -> tuple[torch.Tensor | None, ...]:
+        """Gradients of (x, weight, bias) where `needs` says so."""
+        return torch.ops.aten.convolution_backward(
+            grad, x, weight, [0], [ctx.stride] * 2, [0, 0], [1, 1], ctx.transposed, [0, 0], 1,
+            list(needs))
 
 
-def _apply_in_autocast_dtype(function: type[_Conv], conv: Callable[..., torch.Tensor],
-                             layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
-    device = x.device.type
-    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else x.dtype
-    with torch.autocast(device, enabled=False):
-        return function.apply(x.to(dtype), layer.weight.to(dtype), layer.bias.to(dtype),
-                              layer.stride[0], conv)
+class _TransposedConv(_Conv):
+    """The bias gradient as a plain sum: asked for it too, PyTorch's oneDNN backward for
+    transposed convs ran the weight gradient 2-3x slower (the decoder's layers, bf16,
+    channels_last, batch 500)."""
+
+    @staticmethod
+    def conv_grads(ctx: Any, grad: torch.Tensor, x: torch.Tensor, weight: torch.Tensor,
+                   needs: tuple[bool, ...]) -> tuple[torch.Tensor | None, ...]:
+        grad_x, grad_weight = _Conv.conv_grads(ctx, grad, x, weight, (*needs[:2], False))[:2]
+        return grad_x, grad_weight, grad.sum((0, 2, 3)) if needs[2] else None
 
 
 class _PatchGradConv(_Conv):
-    """conv2d whose weight gradient is one matmul over the patches.
+    """The weight gradient as one matmul over the patches.
 
     For a conv with a small output (the encoder's last: 6x6 -> 2x2) oneDNN's backward-weights
     kernel ran at ~6% of the bf16 matmul peak, 3-4x slower than unfold + matmul.
     """
 
     @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
-        x, weight = ctx.saved_tensors
-        need_x, need_weight, need_bias = ctx.needs_input_grad[:3]
-        out, k = weight.shape[0], weight.shape[-1]
-        grad_x = grad_weight = None
-        if need_x:
-            grad_x = torch.ops.aten.convolution_backward(
-                grad, x, weight, None, [ctx.stride] * 2, [0, 0], [1, 1], False, [0, 0], 1,
-                [True, False, False])[0]
-        if need_weight:  # patches [N, h, w, C, k, k] -> [N h w, C k k]
+    def conv_grads(ctx: Any, grad: torch.Tensor, x: torch.Tensor, weight: torch.Tensor,
+                   needs: tuple[bool, ...]) -> tuple[torch.Tensor | None, ...]:
+        grad_x = _Conv.conv_grads(ctx, grad, x, weight, (True, False, False))[0] if needs[0] \
+            else None
+        grad_weight = None
+        if needs[1]:  # patches [N, h, w, C, k, k] -> [N h w, C k k]
+            out, k = weight.shape[0], weight.shape[-1]
             patches = x.permute(0, 2, 3, 1).unfold(1, k, ctx.stride).unfold(2, k, ctx.stride)
             patches = patches.reshape(-1, weight[0].numel())
             grad_rows = grad.permute(0, 2, 3, 1).reshape(-1, out)  # [N h w, out]
             grad_weight = (grad_rows.t() @ patches).view_as(weight)
-        return grad_x, grad_weight, grad.sum((0, 2, 3)) if need_bias else None, None, None
+        return grad_x, grad_weight, grad.sum((0, 2, 3)) if needs[2] else None
 
 
-class PatchGradConv2d(nn.Conv2d):
-    """nn.Conv2d (stride s, no padding) with the patch-matmul weight gradient: for convs
-    with a few output positions."""
+def _apply(function: type[_Conv], layer: nn.Module, x: torch.Tensor,
+           transposed: bool) -> torch.Tensor:
+    device = x.device.type
+    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else x.dtype
+    with torch.autocast(device, enabled=False):
+        return function.apply(x.to(dtype), layer.weight.to(dtype), layer.bias.to(dtype),
+                              layer.stride[0], transposed, layer.relu)
+
+
+class Conv2d(nn.Conv2d):
+    """nn.Conv2d (stride s, no padding), followed by ReLU if `relu`."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int,
+                 relu: bool = False) -> None:
+        super().__init__(in_channels, out_channels, kernel_size, stride=stride)
+        self.relu = relu
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return _apply_in_autocast_dtype(_PatchGradConv, F.conv2d, self, x)
+        return _apply(_Conv, self, x, transposed=False)
 
 
-class _TransposedConv(_Conv):
-    """conv_transpose2d with the bias gradient taken as a plain sum.
+class PatchGradConv2d(Conv2d):
+    """Conv2d with the patch-matmul weight gradient: for convs with a few output positions."""
 
-    Asked for the bias gradient too, PyTorch's oneDNN backward for transposed convs ran the
-    weight gradient 2-3x slower (the decoder's layers, bf16, channels_last, batch 500).
-    """
-
-    @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
-        x, weight = ctx.saved_tensors
-        need_x, need_weight, need_bias = ctx.needs_input_grad[:3]
-        grad_x, grad_weight, _ = torch.ops.aten.convolution_backward(
-            grad, x, weight, None, [ctx.stride] * 2, [0, 0], [1, 1], True, [0, 0], 1,
-            [need_x, need_weight, False])
-        return grad_x, grad_weight, grad.sum((0, 2, 3)) if need_bias else None, None, None
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return _apply(_PatchGradConv, self, x, transposed=False)
 
 
 class TransposedConv2d(nn.ConvTranspose2d):
-    """nn.ConvTranspose2d (stride s, no padding) with the separate bias gradient."""
+    """nn.ConvTranspose2d (stride s, no padding), followed by ReLU if `relu`."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int,
+                 relu: bool = False) -> None:
+        super().__init__(in_channels, out_channels, kernel_size, stride=stride)
+        self.relu = relu
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return _apply_in_autocast_dtype(_TransposedConv, F.conv_transpose2d, self, x)
+        return _apply(_TransposedConv, self, x, transposed=True)

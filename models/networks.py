@@ -11,7 +11,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from models.convs import PatchGradConv2d, TransposedConv2d
+from models.convs import Conv2d, PatchGradConv2d, TransposedConv2d
 
 ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "softplus": nn.Softplus}
 
@@ -44,11 +44,9 @@ class ConvEncoder(nn.Module):
     def __init__(self, depth: int = 32) -> None:
         super().__init__()
         channels = [3, depth, 2 * depth, 4 * depth, 8 * depth]
-        layers: list[nn.Module] = []
-        for cin, cout in zip(channels[:-1], channels[1:]):
-            conv = PatchGradConv2d if cout == channels[-1] else nn.Conv2d  # 2x2 output
-            layers += [conv(cin, cout, 4, stride=2), nn.ReLU(inplace=True)]
-        self.net = glorot_(nn.Sequential(*layers))
+        self.net = glorot_(nn.Sequential(*[
+            (PatchGradConv2d if cout == channels[-1] else Conv2d)(cin, cout, 4, 2, relu=True)
+            for cin, cout in zip(channels[:-1], channels[1:])]))  # the last: 2x2 output
         self.embed_size = 32 * depth
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
@@ -72,10 +70,9 @@ class ConvDecoder(nn.Module):
         self.linear = nn.Linear(feat_size, 32 * depth)
         self.first = nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2)
         self.net = nn.Sequential(
-            nn.ReLU(inplace=True),
-            TransposedConv2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(inplace=True),
-            TransposedConv2d(2 * depth, depth, 6, stride=2), nn.ReLU(inplace=True),
-            TransposedConv2d(depth, 3, 6, stride=2))
+            TransposedConv2d(4 * depth, 2 * depth, 5, 2, relu=True),
+            TransposedConv2d(2 * depth, depth, 6, 2, relu=True),
+            TransposedConv2d(depth, 3, 6, 2))
         glorot_(self)
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
@@ -83,8 +80,8 @@ class ConvDecoder(nn.Module):
         x = self.linear(feat.reshape(-1, feat.shape[-1]))
         weight = self.first.weight  # [in, out, 5, 5]
         x = (x @ weight.flatten(1)).view(x.shape[0], *weight.shape[1:])
-        x = x + self.first.bias[:, None, None].to(x.dtype)
-        if self.net[1].weight.is_contiguous(memory_format=torch.channels_last):
+        x = (x + self.first.bias[:, None, None].to(x.dtype)).relu_()
+        if self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
             x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x).reshape(*batch, 3, 64, 64)
 

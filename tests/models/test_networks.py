@@ -27,7 +27,7 @@ def test_decoder_first_layer_matmul_equals_transposed_conv():
     decoder = ConvDecoder(20, 4)
     feat = torch.randn(6, 20, requires_grad=True)
     x = decoder.linear(feat)[:, :, None, None]
-    expected = decoder.net(decoder.first(x))
+    expected = decoder.net(decoder.first(x).relu())
     torch.testing.assert_close(decoder(feat), expected)
     grad = torch.autograd.grad(decoder(feat).square().sum(), decoder.first.weight)[0]
     expected_grad = torch.autograd.grad(expected.square().sum(), decoder.first.weight)[0]
