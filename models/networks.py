@@ -60,9 +60,10 @@ class ConvEncoder(nn.Module):
 class ConvDecoder(nn.Module):
     """[..., feat] -> [..., 3, 64, 64] image mean (transposed convs, kernels 5, 5, 6, 6).
 
-    `first`, the transposed conv on the 1x1 input, runs as the matmul it is: oneDNN's
-    transposed conv took ~10x longer for the same FLOPs (half of the world-model update
-    at the defaults preset). `net` holds the rest (the part worth channels_last).
+    `first`, the transposed conv on the 1x1 input, runs as the matmul it is (oneDNN's
+    transposed conv took ~10x longer for the same FLOPs), with bias and ReLU, its output
+    columns ordered (5, 5, channels): a channels-last result without a layout pass (20 ms
+    of the defaults-preset bf16 step). `net` holds the rest.
     """
 
     def __init__(self, feat_size: int, depth: int = 32) -> None:
@@ -79,10 +80,13 @@ class ConvDecoder(nn.Module):
         batch = feat.shape[:-1]
         x = self.linear(feat.reshape(-1, feat.shape[-1]))
         weight = self.first.weight  # [in, out, 5, 5]
-        x = (x @ weight.flatten(1)).view(x.shape[0], *weight.shape[1:])
-        x = (x + self.first.bias[:, None, None].to(x.dtype)).relu_()
-        if self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
-            x = x.contiguous(memory_format=torch.channels_last)
+        _, channels, height, width = weight.shape
+        columns = weight.permute(0, 2, 3, 1).reshape(weight.shape[0], -1)  # [in, 5 5 out]
+        bias = self.first.bias.repeat(height * width).to(x.dtype)
+        x = torch.addmm(bias, x, columns.to(x.dtype)).relu_()
+        x = x.view(-1, height, width, channels).permute(0, 3, 1, 2)  # channels-last memory
+        if not self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
+            x = x.contiguous()
         return self.net(x).reshape(*batch, 3, 64, 64)
 
 
