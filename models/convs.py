@@ -60,6 +60,18 @@ def relu_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     return flat.view(grad.permute(0, 2, 3, 1).shape).permute(0, 3, 1, 2)
 
 
+def bias_grad(grad: torch.Tensor) -> torch.Tensor:
+    """grad [N, C, H, W] summed over (N, H, W). For a few channels-last channels (the
+    decoder's RGB output) rows of 64 pixels are summed first: the plain reduction, 3 values
+    wide, ran 3x slower (bf16, [2500, 3, 64, 64]: 31 -> 9 ms)."""
+    channels = grad.shape[1]
+    rows = 64 * channels
+    if (channels < 16 and grad.is_contiguous(memory_format=torch.channels_last)
+            and grad.numel() % rows == 0):
+        return grad.permute(0, 2, 3, 1).reshape(-1, rows).sum(0).view(64, channels).sum(0)
+    return grad.sum((0, 2, 3))
+
+
 class _Conv(torch.autograd.Function):
     """`conv_act(x, weight, bias, stride, transposed, relu)`; the backward takes the ReLU
     mask from the saved output and the gradients from oneDNN's conv backward."""
@@ -97,7 +109,7 @@ class _TransposedConv(_Conv):
     def conv_grads(ctx: Any, grad: torch.Tensor, x: torch.Tensor, weight: torch.Tensor,
                    needs: tuple[bool, ...]) -> tuple[torch.Tensor | None, ...]:
         grad_x, grad_weight = _Conv.conv_grads(ctx, grad, x, weight, (*needs[:2], False))[:2]
-        return grad_x, grad_weight, grad.sum((0, 2, 3)) if needs[2] else None
+        return grad_x, grad_weight, bias_grad(grad) if needs[2] else None
 
 
 class _PatchGradConv(_Conv):
@@ -119,7 +131,7 @@ class _PatchGradConv(_Conv):
             patches = patches.reshape(-1, weight[0].numel())
             grad_rows = grad.permute(0, 2, 3, 1).reshape(-1, out)  # [N h w, out]
             grad_weight = (grad_rows.t() @ patches).view_as(weight)
-        return grad_x, grad_weight, grad.sum((0, 2, 3)) if needs[2] else None
+        return grad_x, grad_weight, bias_grad(grad) if needs[2] else None
 
 
 def _apply(function: type[_Conv], layer: nn.Module, x: torch.Tensor,

@@ -2,7 +2,7 @@ import pytest
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from models.convs import Conv2d, PatchGradConv2d, TransposedConv2d, relu_backward
+from models.convs import Conv2d, PatchGradConv2d, TransposedConv2d, bias_grad, relu_backward
 
 CONVS = [(TransposedConv2d, torch.nn.ConvTranspose2d, 6, 3, 6, 9),  # (ours, torch's, in,
          (TransposedConv2d, torch.nn.ConvTranspose2d, 5, 4, 5, 5),  # out, kernel, size)
@@ -86,3 +86,11 @@ def test_relu_backward_on_flat_views_equals_the_4d_op():
     assert result.is_contiguous(memory_format=torch.channels_last)
     torch.testing.assert_close(result, torch.where(out > 0, grad, 0.0))
     torch.testing.assert_close(relu_backward(grad.contiguous(), out), result)
+
+
+@pytest.mark.parametrize("channels, channels_last", [(3, True), (3, False), (32, True)])
+def test_bias_grad_is_the_sum_over_batch_and_pixels(channels, channels_last):
+    grad = torch.randn(4, channels, 8, 8, dtype=torch.float64)
+    if channels_last:
+        grad = grad.contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(bias_grad(grad), grad.sum((0, 2, 3)))
