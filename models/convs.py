@@ -134,41 +134,39 @@ class _PatchGradConv(_Conv):
         return grad_x, grad_weight, bias_grad(grad) if needs[2] else None
 
 
-def _apply(function: type[_Conv], layer: nn.Module, x: torch.Tensor,
-           transposed: bool) -> torch.Tensor:
-    device = x.device.type
-    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else x.dtype
-    with torch.autocast(device, enabled=False):
-        return function.apply(x.to(dtype), layer.weight.to(dtype), layer.bias.to(dtype),
-                              layer.stride[0], transposed, layer.relu)
+class _ConvAct:
+    """Mixin for nn.Conv2d / nn.ConvTranspose2d (stride s, no padding): the conv, then ReLU
+    if `relu`, through `function`, in the autocast dtype when autocast is on."""
 
-
-class Conv2d(nn.Conv2d):
-    """nn.Conv2d (stride s, no padding), followed by ReLU if `relu`."""
+    function: type[_Conv]
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int,
                  relu: bool = False) -> None:
-        super().__init__(in_channels, out_channels, kernel_size, stride=stride)
+        super().__init__(in_channels, out_channels, kernel_size,  # type: ignore[call-arg]
+                         stride=stride)
         self.relu = relu
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return _apply(_Conv, self, x, transposed=False)
+        device = x.device.type
+        dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else x.dtype
+        with torch.autocast(device, enabled=False):
+            return self.function.apply(x.to(dtype), self.weight.to(dtype), self.bias.to(dtype),
+                                       self.stride[0], self.transposed, self.relu)
+
+
+class Conv2d(_ConvAct, nn.Conv2d):
+    """nn.Conv2d (stride s, no padding), followed by ReLU if `relu`."""
+
+    function = _Conv
 
 
 class PatchGradConv2d(Conv2d):
     """Conv2d with the patch-matmul weight gradient: for convs with a few output positions."""
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return _apply(_PatchGradConv, self, x, transposed=False)
+    function = _PatchGradConv
 
 
-class TransposedConv2d(nn.ConvTranspose2d):
+class TransposedConv2d(_ConvAct, nn.ConvTranspose2d):
     """nn.ConvTranspose2d (stride s, no padding), followed by ReLU if `relu`."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int,
-                 relu: bool = False) -> None:
-        super().__init__(in_channels, out_channels, kernel_size, stride=stride)
-        self.relu = relu
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return _apply(_TransposedConv, self, x, transposed=True)
+    function = _TransposedConv
