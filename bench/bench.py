@@ -5,7 +5,8 @@ as ratios (absolute times on a shared machine drift): the variants of a preset r
 interleaved, round by round, and each ratio is the median of per-round ratios. Prints a
 table and writes JSON (default `bench/results.json`). Runs on CUDA when available, else CPU.
 
-    python bench/bench.py [--reps 3] [--cpu-reps 7] [--quick] [--out bench/results.json]
+    python bench/bench.py [--reps 3] [--cpu-reps 7] [--goal-reps 25] [--quick]
+                          [--out bench/results.json]
 """
 from __future__ import annotations
 
@@ -170,6 +171,23 @@ def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
     return entries
 
 
+def ratio_check(preset: str, variant: str, reps: int,
+                device: torch.device) -> dict[str, dict[str, Any]]:
+    """{precision: median and quartiles of the per-round update ratio variant / gru} over
+    `reps` rounds of the two alone: the goal's ratio with a smaller spread than in the
+    section of all variants (fewer, shorter rounds see less drift)."""
+    fns = {(v, precision): update_steps(preset, v, precision, {}, device)["update"]
+           for v in ("gru", variant) for precision in PRECISIONS}
+    times = interleaved_seconds(fns, reps, device)
+    out: dict[str, dict[str, Any]] = {}
+    for precision in PRECISIONS:
+        ratios = [t / g for t, g in zip(times[variant, precision], times["gru", precision])]
+        quartiles = statistics.quantiles(ratios, n=4)
+        out[precision] = {"median": statistics.median(ratios), "rounds": reps,
+                          "quartiles": [quartiles[0], quartiles[2]]}
+    return out
+
+
 def env_fps(frames: int, rounds: int = 5) -> dict[str, float]:
     """Rendered frames per second of walker at 64x64 (one physics step per frame) for
     `paper` and `fast` quality: median over `rounds` interleaved rounds of frames / rounds
@@ -216,6 +234,8 @@ def main() -> int:
     parser.add_argument("--reps", type=int, default=3,
                         help="timed rounds at the defaults preset")
     parser.add_argument("--cpu-reps", type=int, default=7, help="timed rounds at the cpu preset")
+    parser.add_argument("--goal-reps", type=int, default=25,
+                        help="rounds of gru and ode alone at the cpu preset (the ODE goal)")
     parser.add_argument("--quick", action="store_true", help="cpu preset only, 1 round")
     parser.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
     args = parser.parse_args()
@@ -262,6 +282,8 @@ def main() -> int:
     results["world_model_tflops"] = {
         p: {q: e["world_model_flops"] / e["world_model"] / 1e12 for q, e in by_q.items()}
         for p, by_q in timings["gru"].items()}
+    results["ode_goal_ratio"] = ratio_check("cpu", "ode", 3 if args.quick else args.goal_reps,
+                                            device)  # the NODA issue's goal: <= 1.3
     results["peak_memory_mb"] = pick(timings, "peak_memory_mb")
     results["process_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     frames = 200 if args.quick else 1000
@@ -290,9 +312,13 @@ def print_table(results: dict[str, Any]) -> None:
         mfu, tflops = results["world_model_mfu"][preset], results["world_model_tflops"][preset]
         during = results["peak_tflops_during"][preset]
         print(f"{preset}: bf16 speed-up {speedup:.2f}x; world-model update "
-              f"{tflops['fp32']:.2f} TFLOP/s fp32 ({100 * mfu['fp32']:.0f}% of the matmul peak "
+              f"{tflops['fp32']:.2f} TFLOP/s fp32 ({100 * mfu['fp32']:.1f}% of the matmul peak "
               f"of the same rounds, {during['fp32']:.2f}), {tflops['bf16']:.2f} TFLOP/s bf16 "
-              f"({100 * mfu['bf16']:.0f}% of {during['bf16']:.2f})")
+              f"({100 * mfu['bf16']:.1f}% of {during['bf16']:.2f})")
+    goal = results["ode_goal_ratio"]
+    print("ode (rk4, 1 step) / gru at the cpu preset, the two alone: " + ", ".join(
+        f"{q} {g['median']:.2f} (quartiles {g['quartiles'][0]:.2f}-{g['quartiles'][1]:.2f}, "
+        f"{g['rounds']} rounds)" for q, g in goal.items()))
     fps = results["env_fps"]
     print(f"render (walker 64x64): paper {fps['paper']:.0f} frames/s, fast {fps['fast']:.0f} "
           f"frames/s ({results['fast_render_speedup']:.1f}x)")
