@@ -113,7 +113,7 @@ class Dreamer(nn.Module):
         # fp32 even with precision bf16: at a few frames per call bf16 only adds per-op
         # cost (CPU, one frame: 2.4 -> 1.4 ms per act in fp32).
         embed = self.world_model.encoder(preprocess(image))
-        latent, _ = rssm.obs_step(latent, action, embed)
+        latent = rssm.obs_step(latent, action, embed)
         dist = self.behavior.actor(RSSM.feat(latent))
         if explore:
             action = dist.rsample()[0]

@@ -87,38 +87,44 @@ class RSSM(nn.Module):
         stoch = mean + std * torch.randn_like(mean)
         return State(mean, std, stoch, deter)
 
-    def img_step(self, prev: State, prev_action: torch.Tensor) -> State:
-        """Prior for one step: [B, ...] state and [B, A] action -> [B, ...] state."""
+    def _deter(self, prev: State, prev_action: torch.Tensor) -> torch.Tensor:
+        """h_t = cell(x, h_{t-1}), x = ELU(Linear([s_{t-1}, a_{t-1}])): [B, deter]."""
         x = self.img_in(torch.cat([prev.stoch, prev_action.to(prev.stoch.dtype)], -1))
-        deter = self.cell(x, prev.deter)
+        return self.cell(x, prev.deter)
+
+    def prior(self, deter: torch.Tensor) -> State:
+        """p(s_t | h_t) for deter [..., deter] (any leading dims)."""
         return self._gaussian(self.img_out(deter), deter)
 
-    def obs_step(self, prev: State, prev_action: torch.Tensor,
-                 embed: torch.Tensor) -> tuple[State, State]:
-        """(posterior, prior) for one step, given the observation's embedding [B, E]."""
-        prior = self.img_step(prev, prev_action)
-        post = self._gaussian(self.obs_out(torch.cat([prior.deter, embed.to(prior.deter.dtype)], -1)),
-                              prior.deter)
-        return post, prior
+    def img_step(self, prev: State, prev_action: torch.Tensor) -> State:
+        """Prior for one step: [B, ...] state and [B, A] action -> [B, ...] state."""
+        return self.prior(self._deter(prev, prev_action))
+
+    def obs_step(self, prev: State, prev_action: torch.Tensor, embed: torch.Tensor) -> State:
+        """Posterior q(s_t | h_t, e_t) for one step, given the observation's embedding [B, E]."""
+        deter = self._deter(prev, prev_action)
+        return self._gaussian(self.obs_out(torch.cat([deter, embed.to(deter.dtype)], -1)), deter)
 
     def observe(self, embed: torch.Tensor, action: torch.Tensor,
                 state: State | None = None) -> tuple[State, State]:
         """Filter a sequence: embed [B, T, E], action [B, T, A] (action[:, t] led to obs t).
 
-        Returns (posterior, prior), each a State of [B, T, ...].
+        Returns (posterior, prior), each a State of [B, T, ...]. The loop needs only the
+        posterior; the prior head runs once over all B x T steps after it (T times fewer,
+        larger calls).
 
         The filter runs in fp32 even under bf16 autocast: each step has only B rows, too few
         for bf16 to pay (on CPU a small bf16 matmul costs ~5x its fp32 one: 21 vs 4 us at
         16 x 100 x 100; the update at the cpu and defaults presets got ~10% faster).
         """
         state = self.initial(embed.shape[0], embed.device) if state is None else state
-        posts, priors = [], []
+        posts = []
         with torch.autocast(embed.device.type, enabled=False):
             for embed_t, action_t in zip(embed.unbind(1), action.unbind(1)):  # unbind: one
-                state, prior = self.obs_step(state, action_t, embed_t)  # grad stack, not T adds
+                state = self.obs_step(state, action_t, embed_t)  # grad stack, not T adds
                 posts.append(state)
-                priors.append(prior)
-        return stack_states(posts), stack_states(priors)
+            post = stack_states(posts)
+            return post, self.prior(post.deter)
 
     def imagine(self, action: torch.Tensor, state: State) -> State:
         """Open-loop prior rollout from `state` [B, ...] under actions [B, T, A]: [B, T, ...]."""

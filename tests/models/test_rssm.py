@@ -21,21 +21,19 @@ def test_observe_shapes_and_std_floor():
 
 
 def test_observe_runs_in_fp32_under_bf16_autocast():
+    torch.manual_seed(0)
     rssm = make_rssm()
     embed, action = torch.randn(3, 6, 32), torch.randn(3, 6, 2)
-    torch.manual_seed(0)
-    expected, _ = rssm.observe(embed, action)
-    torch.manual_seed(0)
-    with torch.autocast("cpu", torch.bfloat16):
-        post, _ = rssm.observe(embed.bfloat16(), action)  # an encoder's bf16 embedding
-    for got, want in zip(post, expected):
-        assert got.dtype == torch.float32
-        torch.testing.assert_close(got, want, rtol=0, atol=1e-2)  # embed rounded to bf16 only
-    torch.manual_seed(0)
-    with torch.autocast("cpu", torch.bfloat16):
-        exact, _ = rssm.observe(embed, action)
-    for got, want in zip(exact, expected):
-        torch.testing.assert_close(got, want, rtol=0, atol=0)
+    for given in (embed, embed.bfloat16()):  # fp32, or an encoder's bf16 embedding
+        torch.manual_seed(0)
+        expected = rssm.observe(given.float(), action)
+        torch.manual_seed(0)
+        with torch.autocast("cpu", torch.bfloat16):
+            got = rssm.observe(given, action)
+        for state, want in zip(got, expected):  # posterior and prior
+            for x, y in zip(state, want):
+                assert x.dtype == torch.float32
+                torch.testing.assert_close(x, y, rtol=0, atol=0)
 
 
 def test_imagine_continues_observe_consistently():
@@ -59,7 +57,9 @@ def test_imagine_continues_observe_consistently():
     # previous state and action, the prior's h matches observe's h at that step.
     torch.manual_seed(2)
     _, prior_full = rssm.observe(embed[:, :4], action[:, :4])
-    torch.testing.assert_close(rssm.img_step(last, action[:, 3]).deter, prior_full.deter[:, 3])
+    stepped = rssm.img_step(last, action[:, 3])
+    for name in ("deter", "mean", "std"):  # observe's prior (the head after the loop) too
+        torch.testing.assert_close(getattr(stepped, name), getattr(prior_full, name)[:, 3])
 
 
 def test_kl_and_log_prob_match_torch_distributions():
