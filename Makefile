@@ -15,7 +15,7 @@ $(VENV)/.installed: requirements.txt constraints.txt
 	@ldconfig -p | grep -q libEGL || echo "warning: libEGL not found; install libegl1 libegl-mesa0 (or use MUJOCO_GL=osmesa)"
 	touch $@
 
-# The embedded default: the `cpu` preset on walker-walk, about 14-16 minutes on 2 cores.
+# The embedded default: the `cpu` preset on walker-walk, about 13-15 minutes on 2 cores.
 train: install
 	$(PY) train.py --configs defaults cpu --variant gru --seed 0 \
 		--logdir runs/cpu_walker_walk_gru_s0

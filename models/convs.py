@@ -22,16 +22,22 @@ from torch import nn
 from torch.nn import functional as F
 from torch.utils.flop_counter import conv_flop_count, register_flop_formula
 
-FUSED = {False: torch.ops.mkldnn._convolution_pointwise,  # by `transposed`
-         True: torch.ops.mkldnn._convolution_transpose_pointwise}
+# The fused ops by `transposed`; empty in a torch build without them (plain ops then).
+FUSED = ({False: torch.ops.mkldnn._convolution_pointwise,
+          True: torch.ops.mkldnn._convolution_transpose_pointwise}
+         if torch.backends.mkldnn.is_available()
+         and hasattr(torch.ops.mkldnn, "_convolution_transpose_pointwise") else {})
 
 
-@register_flop_formula(list(FUSED.values()))
 def _fused_conv_flops(x_shape: Any, w_shape: Any, *args: Any, out_shape: Any = None,
                       **kwargs: Any) -> int:
     """FlopCounterMode's count for the fused ops (the unary overloads called here): that of
     the conv they compute. After X and W the transposed op has 9 arguments, the other 8."""
     return conv_flop_count(x_shape, w_shape, out_shape, transposed=len(args) == 9)
+
+
+if FUSED:
+    register_flop_formula(list(FUSED.values()))(_fused_conv_flops)
 
 
 def conv_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, stride: int,
@@ -40,7 +46,7 @@ def conv_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, stride: 
     nothing fused, and the decoder's 128 -> 64 transposed conv ran 4x slower). Under
     torch.compile the plain ops: Inductor fuses them itself."""
     cpu_bf16 = x.device.type == "cpu" and x.dtype == torch.bfloat16
-    if relu and cpu_bf16 and not torch.compiler.is_compiling():
+    if relu and cpu_bf16 and FUSED and not torch.compiler.is_compiling():
         padding = [[0, 0], [0, 0]] if transposed else [[0, 0]]  # (output_)padding
         return FUSED[transposed].default(x, weight, bias, *padding, [stride] * 2, [1, 1], 1,
                                          "relu", [], "")
@@ -50,7 +56,7 @@ def conv_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, stride: 
 
 def relu_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     """grad * (out > 0); over flat views when both are channels_last (one contiguous run
-    each: 2x faster than the 4-D op for bf16 here)."""
+    each: up to 2x faster than the 4-D op for bf16 here)."""
     dense = [t.dim() == 4 and t.is_contiguous(memory_format=torch.channels_last)
              for t in (grad, out)]
     if not all(dense):
