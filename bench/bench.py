@@ -115,9 +115,14 @@ def update_steps(preset: str, variant: str, precision: str, overrides: dict[str,
     return {"update": lambda: agent.update(batch), "world_model": world_model_step}
 
 
-def per_round_median(times: dict, name: str, reference: str) -> float:
+def per_round_ratios(times: dict, name: Any, reference: Any) -> list[float]:
+    """times[name] / times[reference], round by round."""
+    return [t / r for t, r in zip(times[name], times[reference])]
+
+
+def per_round_median(times: dict, name: Any, reference: Any) -> float:
     """Median over rounds of times[name] / times[reference]."""
-    return statistics.median(t / r for t, r in zip(times[name], times[reference]))
+    return statistics.median(per_round_ratios(times, name, reference))
 
 
 def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
@@ -181,7 +186,7 @@ def ratio_check(preset: str, variant: str, reps: int,
     times = interleaved_seconds(fns, reps, device)
     out: dict[str, dict[str, Any]] = {}
     for precision in PRECISIONS:
-        ratios = [t / g for t, g in zip(times[variant, precision], times["gru", precision])]
+        ratios = per_round_ratios(times, (variant, precision), ("gru", precision))
         quartiles = statistics.quantiles(ratios, n=4)
         out[precision] = {"median": statistics.median(ratios), "rounds": reps,
                           "quartiles": [quartiles[0], quartiles[2]]}

@@ -128,9 +128,9 @@ class _PatchGradConv(_Conv):
     @staticmethod
     def conv_grads(ctx: Any, grad: torch.Tensor, x: torch.Tensor, weight: torch.Tensor,
                    needs: tuple[bool, ...]) -> tuple[torch.Tensor | None, ...]:
-        grad_x = _Conv.conv_grads(ctx, grad, x, weight, (True, False, False))[0] if needs[0] \
-            else None
-        grad_weight = None
+        grad_x = grad_weight = None
+        if needs[0]:
+            grad_x = _Conv.conv_grads(ctx, grad, x, weight, (True, False, False))[0]
         if needs[1]:  # patches [N, h, w, C, k, k] -> [N h w, C k k]
             out, k = weight.shape[0], weight.shape[-1]
             patches = x.permute(0, 2, 3, 1).unfold(1, k, ctx.stride).unfold(2, k, ctx.stride)

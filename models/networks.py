@@ -81,9 +81,9 @@ class ConvDecoder(nn.Module):
         x = self.linear(feat.reshape(-1, feat.shape[-1]))
         weight = self.first.weight  # [in, out, 5, 5]
         _, channels, height, width = weight.shape
-        columns = weight.permute(0, 2, 3, 1).reshape(weight.shape[0], -1)  # [in, 5 5 out]
-        bias = self.first.bias.repeat(height * width).to(x.dtype)
-        x = torch.addmm(bias, x, columns.to(x.dtype)).relu_()
+        columns = weight.to(x.dtype).permute(0, 2, 3, 1).reshape(weight.shape[0], -1)
+        bias = self.first.bias.repeat(height * width).to(x.dtype)  # columns: [in, 5 5 out]
+        x = torch.addmm(bias, x, columns).relu_()
         x = x.view(-1, height, width, channels).permute(0, 3, 1, 2)  # channels-last memory
         if not self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
             x = x.contiguous()
