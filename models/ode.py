@@ -2,8 +2,9 @@
 
 x (the cell input: embedded previous stochastic state and action) is held constant over
 [0, tau], as the action is a generalised force over one control interval. The ODE is
-solved by torchdiffeq (`odeint`, or `odeint_adjoint`); `Dynamics` explains how x gets
-gradients on both paths.
+solved by torchdiffeq: `odeint`, `odeint_adjoint`, or for the one-step fixed-grid
+methods torchdiffeq's step of the method (see `ODECell`); `Dynamics` explains how x gets
+gradients on each path.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 from torchdiffeq import odeint, odeint_adjoint
+from torchdiffeq._impl.fixed_grid import RK4, Euler, Heun2, Heun3, Midpoint
 
 from models.cells import DeterministicCell
 from models.networks import mlp
@@ -21,6 +23,9 @@ from models.networks import mlp
 FIXED_STEP_METHODS = ("euler", "midpoint", "heun2", "heun3", "rk4", "explicit_adams",
                       "implicit_adams", "fixed_adams")
 ADAPTIVE_METHODS = ("dopri5", "dopri8", "bosh3", "fehlberg2", "adaptive_heun")
+# torchdiffeq's one-step fixed-grid solvers (the Adams methods keep a history: odeint only).
+ONE_STEP_SOLVERS = {"euler": Euler, "midpoint": Midpoint, "heun2": Heun2, "heun3": Heun3,
+                    "rk4": RK4}
 
 
 def small_last_layer(net: nn.Sequential, scale: float = 0.01) -> nn.Sequential:
@@ -112,7 +117,9 @@ class Dynamics(nn.Module):
         self.context: torch.Tensor | None = None  # field.condition(x) on the direct path
         self.nfe = 0
 
-    def forward(self, t: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    def forward(self, t: torch.Tensor, y: torch.Tensor, perturb: Any = None) -> torch.Tensor:
+        """dy/dt at y; t and torchdiffeq's `perturb` (for fields discontinuous in t) are
+        unused: the field is autonomous."""
         self.nfe += 1
         if self.context is not None:
             return self.field(y, self.context).to(y.dtype)
@@ -127,6 +134,13 @@ class ODECell(DeterministicCell):
     `method` is any torchdiffeq method; fixed-step ones take `steps` steps of tau / steps,
     adaptive ones use `rtol`/`atol`. `adjoint` integrates gradients backwards in time
     (O(1) memory in the number of steps, usually slower).
+
+    Without the adjoint, the one-step fixed-grid methods (rk4, euler, midpoint, heun2/3) run
+    torchdiffeq's step of the method over the grid, the loop `odeint` runs for them, without
+    its per-call work (input normalisation, time checks, the solution buffer and its
+    backward): ~0.25 ms of forward and backward per call at 16 rows, and the RSSM calls the
+    cell once per step (47 times per cpu-preset update). The result is odeint's to the bit
+    (test).
     """
 
     def __init__(self, field: nn.Module, size: int, tau: float = 1.0, method: str = "rk4",
@@ -144,6 +158,8 @@ class ODECell(DeterministicCell):
         if method in FIXED_STEP_METHODS:  # `steps` equal steps of tau / steps
             self.solver["options"] = {"grid_constructor": self._grid}
         self.adjoint = adjoint
+        self.stepper = (ONE_STEP_SOLVERS[method](func=None, y0=torch.empty(0), atol=atol)
+                        if method in ONE_STEP_SOLVERS and not adjoint else None)
         self._calls, self._seconds = 0, 0.0
 
     @classmethod
@@ -165,6 +181,13 @@ class ODECell(DeterministicCell):
         the same grid as `step_size`, without its per-call arange, ceil and host sync)."""
         return t[0] + (t[-1] - t[0]) * self.fractions
 
+    def _fixed_grid(self, h: torch.Tensor) -> torch.Tensor:
+        """h(tau) by `steps` steps of the method (torchdiffeq's `_step_func`, as in odeint)."""
+        grid = self._grid(self.dynamics, h, self.times)
+        for t0, t1 in zip(grid[:-1], grid[1:]):
+            h = h + self.stepper._step_func(self.dynamics, t0, t1 - t0, t1, h)[0]
+        return h
+
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         start = time.perf_counter()
         if self.adjoint:
@@ -172,7 +195,8 @@ class ODECell(DeterministicCell):
             h = odeint_adjoint(self.dynamics, y0, self.times, **self.solver)[-1][..., :self.size]
         else:
             self.dynamics.context = self.dynamics.field.condition(x)
-            h = odeint(self.dynamics, h, self.times, **self.solver)[-1]
+            h = (self._fixed_grid(h) if self.stepper is not None
+                 else odeint(self.dynamics, h, self.times, **self.solver)[-1])
             self.dynamics.context = None
         self._calls += 1
         self._seconds += time.perf_counter() - start

@@ -3,7 +3,9 @@ import torch
 from torch import nn
 
 from models import RSSM
-from models.ode import HamiltonianField, MLPField, ODECell
+from torchdiffeq import odeint
+
+from models.ode import ONE_STEP_SOLVERS, HamiltonianField, MLPField, ODECell
 
 
 class LinearField(nn.Module):
@@ -136,3 +138,34 @@ def test_hamiltonian_field_works_without_grad_mode():
     with torch.no_grad():
         out = cell(torch.randn(2, 3), torch.randn(2, 4))
     assert out.shape == (2, 4) and not out.requires_grad
+
+
+def odeint_solution(cell: ODECell, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    """What the cell computed before its one-step path: torchdiffeq's odeint."""
+    cell.dynamics.context = cell.dynamics.field.condition(x)
+    out = odeint(cell.dynamics, h, cell.times, **cell.solver)[-1]
+    cell.dynamics.context = None
+    return out
+
+
+@pytest.mark.parametrize("method", sorted(ONE_STEP_SOLVERS))
+@pytest.mark.parametrize("field", ["mlp", "hamiltonian"])
+def test_one_step_methods_equal_odeint_to_the_bit(method, field):
+    torch.manual_seed(0)
+    fields = {"mlp": lambda: MLPField(8, 6, 16, 2, "elu"),
+              "hamiltonian": lambda: HamiltonianField(4, 6, 16, 2, "softplus", damping=True)}
+    cell = ODECell(fields[field](), 8, tau=0.7, method=method, steps=3)
+    assert cell.stepper is not None
+    results = []
+    for solve in (cell, lambda x, h: odeint_solution(cell, x, h)):
+        x = torch.linspace(-1, 1, 30).reshape(5, 6).requires_grad_()
+        h = torch.linspace(-2, 2, 40).reshape(5, 8).requires_grad_()
+        out = solve(x, h)
+        out.square().sum().backward()
+        weight_grads = [torch.zeros_like(p) if p.grad is None else p.grad.clone()
+                        for p in cell.parameters()]  # the energy's output bias has none
+        results.append((out, x.grad, h.grad, *weight_grads))
+        cell.zero_grad()
+    for ours, reference in zip(*results):
+        torch.testing.assert_close(ours, reference, rtol=0, atol=0)
+    assert cell.stats()["ode_nfe"] > 0
