@@ -15,11 +15,13 @@ def preprocess(image: torch.Tensor) -> torch.Tensor:
 
     The conv nets run channels-last; with the images stored that way too, the encoder's
     input cast, the decoder's output, the image loss and its gradient need no layout change
-    (the defaults-preset bf16 world-model step: ~2.8 -> 2.4 s). One pass: -0.5 + image / 255.
+    (the defaults-preset bf16 world-model step: ~2.8 -> 2.4 s). Two passes: the cast with
+    the layout change, then -0.5 + x / 255 in place (36 -> 26 ms at 50 x 50 frames against
+    reordering the uint8 first and casting in the affine op).
     """
-    pixels = image.movedim(-3, -1).contiguous().movedim(-1, -3)
+    pixels = image.movedim(-3, -1).to(torch.float32, memory_format=torch.contiguous_format)
     offset = torch.full((), -0.5, device=image.device)  # made on the device: no host copy
-    return torch.add(offset, pixels, alpha=1 / 255)
+    return torch.add(offset, pixels, alpha=1 / 255, out=pixels).movedim(-1, -3)
 
 
 def _flat(x: torch.Tensor) -> torch.Tensor:
@@ -31,14 +33,15 @@ class SquaredError(torch.autograd.Function):
     """sum((pred - target)^2) in fp32, for pred in any float dtype (bf16 under autocast) and
     an fp32 target; the gradient comes back in pred's dtype and layout.
 
-    Against mse_loss(pred.float(), target): no cast pass, no zero-filled gradient buffer, the
-    difference is reused for the gradient in place (the defaults-preset world-model step:
-    ~5% faster in bf16, ~10% in fp32).
+    Against mse_loss(pred.float(), target): no cast pass (the subtraction reads bf16 pred
+    itself: 37 -> 23 ms at 50 x 50 frames), no zero-filled gradient buffer, the difference is
+    reused for the gradient in place (the defaults-preset world-model step: ~5% faster in
+    bf16, ~10% in fp32).
     """
 
     @staticmethod
     def forward(ctx: Any, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        diff = pred.float() - target
+        diff = torch.sub(pred, target).float()  # fp32 from bf16 pred by type promotion
         ctx.save_for_backward(diff)
         ctx.pred_dtype = pred.dtype
         flat = _flat(diff)
