@@ -15,7 +15,6 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 from torchdiffeq import odeint, odeint_adjoint
-from torchdiffeq._impl.fixed_grid import RK4, Euler, Heun2, Heun3, Midpoint
 
 from models.cells import DeterministicCell
 from models.networks import mlp
@@ -23,9 +22,12 @@ from models.networks import mlp
 FIXED_STEP_METHODS = ("euler", "midpoint", "heun2", "heun3", "rk4", "explicit_adams",
                       "implicit_adams", "fixed_adams")
 ADAPTIVE_METHODS = ("dopri5", "dopri8", "bosh3", "fehlberg2", "adaptive_heun")
-# torchdiffeq's one-step fixed-grid solvers (the Adams methods keep a history: odeint only).
-ONE_STEP_SOLVERS = {"euler": Euler, "midpoint": Midpoint, "heun2": Heun2, "heun3": Heun3,
-                    "rk4": RK4}
+try:  # torchdiffeq's one-step fixed-grid solvers (the Adams methods keep a history)
+    from torchdiffeq._impl.fixed_grid import RK4, Euler, Heun2, Heun3, Midpoint
+    ONE_STEP_SOLVERS: dict[str, type] = {"euler": Euler, "midpoint": Midpoint, "heun2": Heun2,
+                                         "heun3": Heun3, "rk4": RK4}
+except ImportError:  # a torchdiffeq other than the pinned one: odeint for every method
+    ONE_STEP_SOLVERS = {}
 
 
 def small_last_layer(net: nn.Sequential, scale: float = 0.01) -> nn.Sequential:

@@ -5,7 +5,7 @@ from torch import nn
 from models import RSSM
 from torchdiffeq import odeint
 
-from models.ode import ONE_STEP_SOLVERS, HamiltonianField, MLPField, ODECell
+from models.ode import HamiltonianField, MLPField, ODECell
 
 
 class LinearField(nn.Module):
@@ -148,14 +148,14 @@ def odeint_solution(cell: ODECell, x: torch.Tensor, h: torch.Tensor) -> torch.Te
     return out
 
 
-@pytest.mark.parametrize("method", sorted(ONE_STEP_SOLVERS))
+@pytest.mark.parametrize("method", ["euler", "heun2", "heun3", "midpoint", "rk4"])
 @pytest.mark.parametrize("field", ["mlp", "hamiltonian"])
 def test_one_step_methods_equal_odeint_to_the_bit(method, field):
     torch.manual_seed(0)
     fields = {"mlp": lambda: MLPField(8, 6, 16, 2, "elu"),
               "hamiltonian": lambda: HamiltonianField(4, 6, 16, 2, "softplus", damping=True)}
     cell = ODECell(fields[field](), 8, tau=0.7, method=method, steps=3)
-    assert cell.stepper is not None
+    assert cell.stepper is not None  # the pinned torchdiffeq has the step functions
     results = []
     for solve in (cell, lambda x, h: odeint_solution(cell, x, h)):
         x = torch.linspace(-1, 1, 30).reshape(5, 6).requires_grad_()
