@@ -145,7 +145,7 @@ def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
                  reps, device)}
     entries: dict[str, dict[str, dict[str, Any]]] = {}
     for (label, precision), step in steps.items():
-        memory = float("nan")  # on CPU only the process's high-water mark is known (main)
+        memory = None  # JSON null: on CPU only the process's high-water mark is known (main)
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats()
             step["update"]()
