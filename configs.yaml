@@ -26,7 +26,9 @@ defaults:
   pretrain: 100             # updates right after the prefill
   expl_noise: 0.3           # std of the additive Gaussian exploration noise
   eval_every: 5000          # env steps between evaluations (paper protocol)
-  eval_episodes: 10         # episodes per evaluation, mode actions
+  eval_episodes: 10         # episodes per evaluation
+  eval_action: sample_mode  # sample_mode: DreamerV1's (best of N draws by density) | tanh_mean
+  eval_mode_samples: 100    # draws per action for sample_mode
   log_every: 1000           # env steps between scalar logs
   video_every: 50000        # env steps between open-loop and eval videos (0: never)
   checkpoint_every: 10000   # env steps between checkpoints (and always at the end)
@@ -47,7 +49,7 @@ defaults:
   cell: gru                 # gru | ode: the RSSM's deterministic path
   # Neural-ODE cell (cell: ode)
   ode_field: mlp            # mlp | hamiltonian
-  ode_method: rk4           # any torchdiffeq method: euler, midpoint, rk4, dopri5, ...
+  ode_method: rk4           # a torchdiffeq method: euler, midpoint, rk4, dopri5, ... (`--help`)
   ode_steps: 1              # fixed-step methods: steps per interval
   ode_rtol: 0.001           # adaptive methods
   ode_atol: 0.0001
@@ -55,7 +57,9 @@ defaults:
   ode_adjoint: false        # odeint_adjoint: O(1) memory, slower
   ode_hidden: 200
   ode_layers: 2
-  ode_act: elu              # elu | tanh | softplus
+  ode_act: elu              # elu | tanh | softplus (hamiltonian: tanh | softplus)
+  ode_init: glorot_small    # glorot_small: last layer x0.01 | orthogonal: as the NODA authors
+  ode_initial: state        # what evolves: state, u(0) = h | input, u(0) = h + Linear(x)
   ode_dof: 0                # K degrees of freedom: the ODE state is 2K = (q, p); 0 keeps deter
   ode_damping: false        # hamiltonian: learned non-negative damping
   # Behaviour (actor-critic in imagination)
@@ -131,6 +135,18 @@ debug:
   ode_hidden: 16
   bird_buffer_episodes: 4
 
+# NODA as its authors published it (NODA_tianshou `NODA.py`): tanh field with orthogonal
+# init, dopri5 at rtol = atol = 1e-7 over tau = 0.1. Use with `--variant ode`
+# (or ode_hamiltonian / ode_bird): `--configs defaults noda_authors --variant ode`.
+noda_authors:
+  ode_act: tanh
+  ode_init: orthogonal
+  ode_method: dopri5
+  ode_rtol: 1.0e-7
+  ode_atol: 1.0e-7
+  ode_tau: 0.1
+  ode_layers: 2
+
 # Variants (`--variant NAME`): each sets the one component it changes.
 gru:
   cell: gru
@@ -142,6 +158,7 @@ ode:
 ode_hamiltonian:
   cell: ode
   ode_field: hamiltonian
+  ode_act: tanh             # dH/du needs curvature (ELU's is zero for positive inputs)
   objective: dreamer
 bird:
   cell: gru
@@ -150,3 +167,8 @@ ode_bird:
   cell: ode
   ode_field: mlp
   objective: bird
+dreamer_window:             # Dreamer on BIRD's replay window: BIRD with weights 1, alpha 0
+  cell: gru
+  objective: bird
+  bird_reweight_clip: 0.0
+  bird_ent_alpha: 0.0

@@ -9,6 +9,8 @@ the run in its logdir. Errors in the arguments exit with code 2 before anything 
 from __future__ import annotations
 
 import argparse
+import errno
+import os
 import pathlib
 import sys
 
@@ -53,8 +55,23 @@ def check_resume(logdir: pathlib.Path, config: configuration.Config, allow: bool
             f"--logdir, or --allow-config-change to resume it anyway")
 
 
+STORAGE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EIO)
+
+
+def check_logdir(logdir: pathlib.Path) -> None:
+    """Refuse a logdir that cannot be created or written, before anything is written."""
+    existing = logdir
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise configuration.ConfigError(f"--logdir {logdir}: {existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise configuration.ConfigError(f"--logdir {logdir}: {existing} is not writable")
+
+
 def main(argv: list[str] | None = None) -> int:
-    from envs import RenderingError, check_task, task_names
+    from dreamer.checkpoint import WriteError
+    from envs import RenderingError, TaskError, check_task, task_names
     try:
         blocks = configuration.load_blocks()
         parser = build_parser(blocks, task_names())
@@ -63,18 +80,30 @@ def main(argv: list[str] | None = None) -> int:
         config = configuration.compose(args.configs, args.variant, overrides, blocks)
         check_task(config.task)
         logdir = pathlib.Path(args.logdir or f"runs/{config.task}_{config.variant}_s{config.seed}")
+        check_logdir(logdir)
         check_resume(logdir, config, args.allow_config_change)
         from dreamer.trainer import NonFiniteError, Trainer
         trainer = Trainer(config, logdir)
-    except (configuration.ConfigError, RenderingError, ValueError) as error:
+    except (configuration.ConfigError, RenderingError, TaskError, WriteError) as error:
         print(f"error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # e.g. the logdir's folder cannot be created
+        print(f"error: --logdir {logdir}: {error.strerror or error}", file=sys.stderr)
         return 2
     if trainer.resumed_from is not None:
         print(f"resuming {logdir} at env step {trainer.resumed_from}", flush=True)
+    from dreamer.trainer import eval_rule
+    print(f"evaluation actions: {eval_rule(config)}", flush=True)
     try:
         trainer.run()
     except NonFiniteError as error:
         print(f"error: {error}", file=sys.stderr)
+        return 1
+    except OSError as error:  # full disk, folder made read-only, ...: the run can resume
+        if not isinstance(error, WriteError) and error.errno not in STORAGE_ERRORS:
+            raise
+        print(f"error: {error}; the last checkpoint (env step "
+              f"{trainer.counters['last_checkpoint']}) is intact", file=sys.stderr)
         return 1
     print(f"done: {logdir} ({trainer.step} env steps, {trainer.counters['updates']} updates)")
     return 0

@@ -8,9 +8,18 @@ import torch
 from torch import nn
 
 from dreamer.behavior import ActorCritic
+from dreamer.config import ConfigError
 from dreamer.objectives import make_objective
 from dreamer.world_model import WorldModel, preprocess
 from models import RSSM, State
+
+
+# How a policy acts in evaluation: `sample_mode` is DreamerV1's (the most likely of
+# `eval_mode_samples` draws), `tanh_mean` the squashed mean.
+EVAL_ACTIONS = {
+    "sample_mode": lambda dist, config: dist.sample_mode(config.eval_mode_samples),
+    "tanh_mean": lambda dist, config: dist.mode(),
+}
 
 
 def resolve_device(name: str) -> torch.device:
@@ -18,7 +27,7 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device={name!r} but CUDA is not available; use --device cpu")
+        raise ConfigError(f"device={name!r} but CUDA is not available; use --device cpu")
     return torch.device(name)
 
 
@@ -103,7 +112,7 @@ class Dreamer(nn.Module):
         """image: uint8 [N, 3, 64, 64]; state: (latent, previous action) or None at reset.
 
         Returns actions [N, A] in [-1, 1] (sampled plus Gaussian noise `expl_noise` when
-        exploring, else the mode) and the next state.
+        exploring, else the rule `eval_action` of EVAL_ACTIONS) and the next state.
         """
         rssm = self.world_model.rssm
         if state is None:
@@ -119,7 +128,7 @@ class Dreamer(nn.Module):
             action = dist.rsample()[0]
             action = (action + self.config.expl_noise * torch.randn_like(action)).clamp(-1, 1)
         else:
-            action = dist.mode()
+            action = EVAL_ACTIONS[self.config.eval_action](dist, self.config)
         return action, (latent, action)
 
     def training_state(self) -> dict[str, Any]:

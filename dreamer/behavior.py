@@ -31,19 +31,21 @@ def lambda_return(reward: torch.Tensor, value: torch.Tensor, discount: torch.Ten
 
 
 def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State,
-                  horizon: int) -> tuple[State, torch.Tensor]:
+                  horizon: int) -> tuple[State, torch.Tensor, torch.Tensor]:
     """Roll the prior forward `horizon` steps from `start` [N, ...] with actions from the
     actor (on stop-gradient features, reparameterised).
 
-    Returns the imagined states [H, N, ...] and the actions' log-densities [H, N].
+    Returns the imagined states [H, N, ...], the actions [H, N, A] and their
+    log-densities [H, N].
     """
-    states, log_probs, state = [], [], start
+    states, actions, log_probs, state = [], [], [], start
     for _ in range(horizon):
         action, log_prob = actor(RSSM.feat(state).detach()).rsample()
         state = rssm.img_step(state, action)
         states.append(state)
+        actions.append(action)
         log_probs.append(log_prob)
-    return stack_states(states, dim=0), torch.stack(log_probs, 0)
+    return stack_states(states, dim=0), torch.stack(actions, 0), torch.stack(log_probs, 0)
 
 
 class ActorCritic(nn.Module):
@@ -66,7 +68,7 @@ class ActorCritic(nn.Module):
         actor too; take each loss's gradient only for its own network's parameters.
         """
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
-        imagined, action_log_prob = imagine_ahead(rssm, self.actor, start, self.horizon)
+        imagined, actions, action_log_prob = imagine_ahead(rssm, self.actor, start, self.horizon)
         feat = RSSM.feat(imagined)
         reward = reward_head(feat).float()
         value = self.value(feat).float()
@@ -78,7 +80,11 @@ class ActorCritic(nn.Module):
         entropy_bonus = self.objective.entropy_bonus(self.actor, RSSM.feat(start))
         actor_loss = -(traj_weight * weight * returns).mean() - entropy_bonus
         value_loss = (traj_weight * weight * 0.5 * (value[:-1] - returns.detach()).square()).mean()
+        with torch.no_grad():  # what a collapse would show first: std, saturation, values
+            actor_std = self.actor(RSSM.feat(start)).std.mean()
         metrics = {"actor_loss": actor_loss, "value_loss": value_loss,
                    "imag_return": returns.mean(), "imag_reward": reward.mean(),
-                   "action_ent": -action_log_prob.mean()}
+                   "imag_value": value.mean(), "action_ent": -action_log_prob.mean(),
+                   "actor_std": actor_std,
+                   "action_bound_frac": (actions.abs() > 0.99).float().mean()}
         return actor_loss, value_loss, {k: v.detach() for k, v in metrics.items()}

@@ -13,14 +13,31 @@ import numpy as np
 import torch
 
 
+class WriteError(OSError):
+    """A file of the run could not be written (full disk, read-only folder, ...); the
+    file it would have replaced is intact."""
+
+
 def atomic_write(path: pathlib.Path, data: bytes | str) -> None:
-    """Write a whole file via a temporary file and a rename: readers never see half of it."""
+    """Write a whole file via a temporary file and a rename: readers never see half of it.
+
+    On failure the temporary file is removed and `WriteError` names the path; a previous
+    version of the file is left as it was.
+    """
     tmp = path.with_name(path.name + ".tmp")
-    if isinstance(data, str):
-        tmp.write_text(data)
-    else:
-        tmp.write_bytes(data)
-    tmp.replace(path)
+    try:
+        if isinstance(data, str):
+            tmp.write_text(data)
+        else:
+            tmp.write_bytes(data)
+        tmp.replace(path)
+    except OSError as error:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise WriteError(error.errno, f"could not write {path}: "
+                                      f"{error.strerror or error}") from None
 
 
 def save(path: pathlib.Path, state: dict[str, Any]) -> None:

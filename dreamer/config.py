@@ -15,20 +15,21 @@ from typing import Any, Iterable, Sequence
 from ruamel.yaml import YAML
 
 from dreamer.checkpoint import atomic_write
+from models.ode import FIELD_INITS, INITIAL_STATES, METHODS, SMOOTH_ACTIVATIONS
 
 CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "configs.yaml"
-VARIANTS = ("gru", "ode", "ode_hamiltonian", "bird", "ode_bird")
-ODE_METHODS = ("euler", "midpoint", "rk4", "heun2", "heun3", "explicit_adams",
-               "implicit_adams", "fixed_adams", "dopri5", "dopri8", "bosh3", "tsit5",
-               "adaptive_heun")
+VARIANTS = ("gru", "ode", "ode_hamiltonian", "bird", "ode_bird", "dreamer_window")
 CHOICES = {
     "variant": VARIANTS,
     "precision": ("32", "bf16"),
     "render_quality": ("paper", "fast"),
     "cell": ("gru", "ode"),
     "ode_field": ("mlp", "hamiltonian"),
-    "ode_method": ODE_METHODS,
+    "ode_method": METHODS,
     "ode_act": ("elu", "tanh", "softplus"),
+    "ode_init": FIELD_INITS,
+    "ode_initial": INITIAL_STATES,
+    "eval_action": ("sample_mode", "tanh_mean"),
     "objective": ("dreamer", "bird"),
 }
 POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",
@@ -37,7 +38,8 @@ POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",
             "units", "reward_layers", "horizon", "value_layers", "actor_layers", "ode_steps",
             "ode_hidden", "ode_layers", "model_lr", "value_lr", "actor_lr", "adam_eps",
             "grad_clip", "ode_tau", "ode_rtol", "ode_atol", "max_nonfinite",
-            "bird_buffer_episodes", "actor_init_std", "actor_mean_scale")
+            "bird_buffer_episodes", "actor_init_std", "actor_mean_scale",
+            "eval_mode_samples")
 NON_NEGATIVE = ("seed", "prefill", "train_steps", "pretrain", "expl_noise", "video_every",
                 "free_nats", "kl_scale", "min_std", "actor_min_std", "ode_dof",
                 "bird_reweight_clip", "bird_ent_alpha")
@@ -184,6 +186,10 @@ def validate(config: Config) -> None:
     if config.ode_field == "hamiltonian" and config.ode_dof == 0 and config.deter % 2:
         raise ConfigError(f"deter={config.deter} must be even for ode_field=hamiltonian "
                           f"(h = (q, p)), or set ode_dof")
+    if config.ode_field == "hamiltonian" and config.ode_act not in SMOOTH_ACTIVATIONS:
+        raise ConfigError(f"ode_act={config.ode_act!r} is not allowed with ode_field="
+                          f"hamiltonian (dH/du needs curvature); allowed: "
+                          f"{', '.join(SMOOTH_ACTIVATIONS)}")
     device = config.device
     if not (device in ("auto", "cpu", "cuda") or
             (device.startswith("cuda:") and device[5:].isdigit())):

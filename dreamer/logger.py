@@ -65,6 +65,10 @@ class Logger:
         self.writer._get_file_writer().add_summary(
             Summary(value=[Summary.Value(tag=name, image=image)]), step)
 
+    def text(self, name: str, text: str) -> None:
+        """A text note in TensorBoard's Text tab (e.g. the evaluation rule of a run)."""
+        self.writer.add_text(name, text, 0)
+
     def flush(self) -> None:
         self.writer.flush()
 

@@ -26,6 +26,13 @@ from envs import make_env
 Policy = Callable[[np.ndarray, Any], tuple[np.ndarray, Any]]
 
 
+def eval_rule(config: Any) -> str:
+    """The evaluation action rule of a run, in words (logged and printed)."""
+    if config.eval_action == "sample_mode":
+        return f"sample_mode: the most likely of {config.eval_mode_samples} draws (DreamerV1)"
+    return "tanh_mean: tanh of the action mean"
+
+
 class NonFiniteError(RuntimeError):
     """Too many consecutive updates had non-finite losses or gradients."""
 
@@ -66,10 +73,10 @@ class Trainer:
         self.env = make_env(config, config.seed)
         self.eval_env = make_env(config, config.seed + 10_000)
         self.env.reset()  # renders once: a broken GL setup fails here, before any write
+        self.agent = Dreamer(config, self.env.action_dim, self.device)  # also before any write
         self.logdir.mkdir(parents=True, exist_ok=True)
         configuration.save(config, self.logdir / "config.yaml")
         self.replay = Replay(self.logdir / "replay", config.replay_ram_steps)
-        self.agent = Dreamer(config, self.env.action_dim, self.device)
         self.counters = {"updates": 0, "last_eval": 0, "last_log": 0, "last_video": 0,
                          "last_checkpoint": 0}
         saved = checkpoint.load(self.logdir / "checkpoint.pt")
@@ -79,6 +86,7 @@ class Trainer:
             checkpoint.restore_rngs(saved["rngs"], self.rng, self.envs())
         self.step = self.replay.total_steps * config.action_repeat
         self.logger = Logger(self.logdir, self.step)
+        self.logger.text("eval_action", eval_rule(config))
         self.resumed_from = self.step if saved is not None or self.step else None
         self._returns: dict[str, float] = {}  # last train episode and collection rate
         self._last_eval: float | None = None  # for the console line
@@ -122,6 +130,8 @@ class Trainer:
     def train_phase(self) -> None:
         """Run the updates the schedule owes now; log their mean metrics at this step."""
         start, metrics = time.time(), []
+        fresh = (self.fresh_model_losses()
+                 if self.counters["updates"] < updates_due(self.config, self.step) else {})
         while self.counters["updates"] < updates_due(self.config, self.step):
             metrics.append(self.agent.update(self.sample_batch()))
             self.counters["updates"] += 1
@@ -137,7 +147,20 @@ class Trainer:
             row["updates"] = self.counters["updates"]
             row["updates_per_second"] = len(metrics) / max(time.time() - start, 1e-9)
             row["nonfinite_updates"] = self.agent.nonfinite_updates
-            self.logger.scalars(self.step, row)
+            self.logger.scalars(self.step, {**row, **fresh})
+
+    @torch.no_grad()
+    def fresh_model_losses(self) -> dict[str, float]:
+        """The world model's losses on the newest episode, before it is trained on: against
+        the same losses on replay batches, a gap shows the model failing on what the
+        current policy does (`fresh_*` in the logs)."""
+        config = self.config
+        batch = self.replay.sample(config.batch_size, config.batch_length, self.rng, window=1)
+        batch = {k: torch.from_numpy(v).to(self.device) for k, v in batch.items()}
+        with self.agent.autocast():
+            _, _, metrics = self.agent.world_model.loss(batch)
+        return {f"fresh_{name}": float(metrics[name])
+                for name in ("image_loss", "reward_loss", "kl")}
 
     def sample_batch(self) -> dict[str, torch.Tensor]:
         config = self.config
@@ -165,10 +188,11 @@ class Trainer:
 
     def save(self) -> None:
         """Checkpoint networks, optimisers, counters and RNGs (atomically)."""
-        self.counters["last_checkpoint"] = self.step
-        state = {"agent": self.agent.training_state(), "counters": dict(self.counters),
+        counters = {**self.counters, "last_checkpoint": self.step}
+        state = {"agent": self.agent.training_state(), "counters": counters,
                  "rngs": checkpoint.capture_rngs(self.rng, self.envs()), "step": self.step}
         checkpoint.save(self.logdir / "checkpoint.pt", state)
+        self.counters["last_checkpoint"] = self.step  # only once it is on disk
 
     # -- policies -------------------------------------------------------------------------
     def random_policy(self, image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:

@@ -6,11 +6,15 @@ from typing import Any
 from envs.dmc import DMCEnv, RenderingError, split_task, task_names
 from envs.wrappers import ActionRepeat, NormalizeActions, TimeLimit
 
-__all__ = ["make_env", "check_task", "task_names", "RenderingError", "DMCEnv"]
+__all__ = ["make_env", "check_task", "task_names", "RenderingError", "TaskError", "DMCEnv"]
+
+
+class TaskError(ValueError):
+    """An unknown task name; the message names close matches."""
 
 
 def check_task(name: str) -> None:
-    """Raise ValueError naming close matches if `name` is not a known task."""
+    """Raise TaskError naming close matches if `name` is not a known task."""
     try:
         split_task(name)
     except KeyError:
@@ -18,7 +22,7 @@ def check_task(name: str) -> None:
         names = task_names()
         close = difflib.get_close_matches(name, names, n=3, cutoff=0.5)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise ValueError(f"unknown task {name!r}{hint} (`python train.py --help` lists "
+        raise TaskError(f"unknown task {name!r}{hint} (`python train.py --help` lists "
                          f"all {len(names)} tasks)") from None
 
 

@@ -107,16 +107,35 @@ class TanhNormal:
     def __init__(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         self.mean, self.std = mean, std
 
-    def rsample(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterised action in (-1, 1) and its log-density [...] (summed over dims)."""
-        noise = torch.randn_like(self.mean)
+    def _sample(self, shape: tuple[int, ...] = ()) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reparameterised actions [*shape, ..., A] in (-1, 1) and their tanh-corrected
+        log-densities [*shape, ...] (summed over action dims)."""
+        noise = torch.randn(shape + self.mean.shape, dtype=self.mean.dtype,
+                            device=self.mean.device)
         raw = self.mean + self.std * noise
         log_prob = (-0.5 * noise.square() - self.std.log() - 0.5 * math.log(2 * math.pi)
                     - 2.0 * (math.log(2.0) - raw - F.softplus(-2.0 * raw)))
         return torch.tanh(raw), log_prob.sum(-1)
 
+    def rsample(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action in (-1, 1) and its log-density [...] (summed over dims)."""
+        return self._sample()
+
     def mode(self) -> torch.Tensor:
+        """tanh(mean): the squashed mean (not the mode of the squashed density)."""
         return torch.tanh(self.mean)
+
+    def sample_mode(self, samples: int = 100) -> torch.Tensor:
+        """Dreamer's evaluation action (danijar/dreamer `SampleDist.mode`): of `samples`
+        draws, the one with the highest tanh-corrected density, per batch element [..., A].
+
+        The squashed density piles up near +-1 when the std is large, so this is close to
+        bang-bang unless the std is small; with a small std it is close to tanh(mean).
+        """
+        actions, log_prob = self._sample((samples,))
+        best = log_prob.argmax(0)  # [...]
+        index = best[None, ..., None].expand(1, *actions.shape[1:])
+        return actions.gather(0, index)[0]
 
     def entropy(self) -> torch.Tensor:
         """A one-sample estimate of the entropy [...] (no closed form for the tanh-normal)."""

@@ -1,7 +1,13 @@
-"""The neural-ODE deterministic path (NODA): h' = h(tau) with dh/dt = f(h, x), h(0) = h.
+"""The neural-ODE deterministic path (NODA): h' = u(tau) with du/dt = f(u, x).
 
 x (the cell input: embedded previous stochastic state and action) is held constant over
-[0, tau], as the action is a generalised force over one control interval. The ODE is
+[0, tau], as the action is a generalised force over one control interval. What evolves
+(`ode_initial`): `state`, u(0) = h (the previous deterministic state); or `input`,
+u(0) = h + Linear(x), the reading of the paper's appendix ("the input compact state ...
+evolves by going through the ODE network") and of the authors' `ODENet.py`, which lifts
+the input linearly into the ODE state. h is added there because the RSSM's deterministic
+path is its memory: with u(0) = Linear(x) alone, h_t would depend on the last stochastic
+sample and action only, and the RSSM would no longer be recurrent. The ODE is
 solved by torchdiffeq: `odeint`, `odeint_adjoint`, or for the one-step fixed-grid
 methods torchdiffeq's step of the method (see `ODECell`); `Dynamics` explains how x gets
 gradients on each path.
@@ -17,11 +23,14 @@ from torch.nn import functional as F
 from torchdiffeq import odeint, odeint_adjoint
 
 from models.cells import DeterministicCell
-from models.networks import mlp
+from models.networks import glorot_, mlp
 
+SMOOTH_ACTIVATIONS = ("tanh", "softplus")
 FIXED_STEP_METHODS = ("euler", "midpoint", "heun2", "heun3", "rk4", "explicit_adams",
                       "implicit_adams", "fixed_adams")
 ADAPTIVE_METHODS = ("dopri5", "dopri8", "bosh3", "fehlberg2", "adaptive_heun")
+METHODS = FIXED_STEP_METHODS + ADAPTIVE_METHODS  # the one list config validation reads
+INITIAL_STATES = ("state", "input")
 try:  # torchdiffeq's one-step fixed-grid solvers (the Adams methods keep a history)
     from torchdiffeq._impl.fixed_grid import RK4, Euler, Heun2, Heun3, Midpoint
     ONE_STEP_SOLVERS: dict[str, type] = {"euler": Euler, "midpoint": Midpoint, "heun2": Heun2,
@@ -30,12 +39,30 @@ except ImportError:  # a torchdiffeq other than the pinned one: odeint for every
     ONE_STEP_SOLVERS = {}
 
 
-def small_last_layer(net: nn.Sequential, scale: float = 0.01) -> nn.Sequential:
-    """Shrink the output layer so that the field starts near zero (h' ~ h): stable start."""
-    last = net[-1]
-    with torch.no_grad():
-        last.weight.mul_(scale)
-        last.bias.zero_()
+FIELD_INITS = ("glorot_small", "orthogonal")
+
+
+def init_field(net: nn.Sequential, init: str, scale: float = 0.01) -> nn.Sequential:
+    """Initialise a field MLP built by `mlp` (Glorot weights, zero biases).
+
+    glorot_small: the output layer shrunk by `scale`, so that the field starts near zero
+    (h' ~ h over the interval): a stable start at tau = 1.
+    orthogonal: as the NODA authors' field (NODA_tianshou `NODA.py`): orthogonal weights,
+    zero biases, and an output layer without bias.
+    """
+    if init not in FIELD_INITS:
+        raise ValueError(f"unknown field init {init!r}; allowed: {', '.join(FIELD_INITS)}")
+    if init == "glorot_small":
+        with torch.no_grad():
+            net[-1].weight.mul_(scale)
+            net[-1].bias.zero_()
+        return net
+    net[-1] = nn.Linear(net[-1].in_features, net[-1].out_features, bias=False)
+    for layer in net:
+        if isinstance(layer, nn.Linear):
+            nn.init.orthogonal_(layer.weight)
+            if layer.bias is not None:
+                nn.init.zeros_(layer.bias)
     return net
 
 
@@ -43,13 +70,13 @@ class ConditionedMLP(nn.Module):
     """MLP([s, x]) for an x held constant over an interval: the first layer's x-part is
     computed once, `context = condition(x)`, then `forward(s, context)` per evaluation.
 
-    Initialised as one MLP over [s, x] (Glorot), with a small last layer.
+    Initialised as one MLP over [s, x] by `init_field` (`init`: glorot_small | orthogonal).
     """
 
     def __init__(self, state_size: int, input_size: int, hidden: int, layers: int, out: int,
-                 act: str) -> None:
+                 act: str, init: str = "glorot_small") -> None:
         super().__init__()
-        net = small_last_layer(mlp(state_size + input_size, hidden, layers, out, act))
+        net = init_field(mlp(state_size + input_size, hidden, layers, out, act), init)
         first = net[0]
         self.state_in = nn.Linear(state_size, hidden, bias=False)
         self.input_in = nn.Linear(input_size, hidden)
@@ -69,8 +96,9 @@ class ConditionedMLP(nn.Module):
 class MLPField(ConditionedMLP):
     """dh/dt = MLP([h, x]): h [B, size], context = condition(x [B, input_size]) -> [B, size]."""
 
-    def __init__(self, size: int, input_size: int, hidden: int, layers: int, act: str) -> None:
-        super().__init__(size, input_size, hidden, layers, size, act)
+    def __init__(self, size: int, input_size: int, hidden: int, layers: int, act: str,
+                 init: str = "glorot_small") -> None:
+        super().__init__(size, input_size, hidden, layers, size, act, init)
 
 
 class HamiltonianField(nn.Module):
@@ -79,22 +107,33 @@ class HamiltonianField(nn.Module):
     h = (q, p), K dims each. dq/dt = dH/dp, dp/dt = -dH/dq + Q(q, x) [- d * dH/dp], with
     H = MLP(q, p) a scalar, Q = MLP(q, x), and the optional damping d = softplus(c) >= 0.
     With Q = 0 and no damping the flow conserves H.
+
+    `act` must have a non-zero second derivative (tanh, softplus): the field is dH/du, so
+    with ELU or ReLU it would be piecewise constant in u. Both networks are initialised
+    by `init_field`, so with glorot_small the field starts near zero like the MLP field.
     """
 
     def __init__(self, dof: int, input_size: int, hidden: int, layers: int, act: str,
-                 damping: bool = False) -> None:
+                 damping: bool = False, init: str = "glorot_small") -> None:
         super().__init__()
-        self.energy = mlp(2 * dof, hidden, layers, 1, act)
-        self.force = ConditionedMLP(dof, input_size, hidden, layers, dof, act)
+        if act not in SMOOTH_ACTIVATIONS:
+            raise ValueError(f"ode_act={act!r} has no curvature (dH/du would be piecewise "
+                             f"constant); allowed for the Hamiltonian field: "
+                             f"{', '.join(SMOOTH_ACTIVATIONS)}")
+        self.energy = init_field(mlp(2 * dof, hidden, layers, 1, act), init)
+        self.force = ConditionedMLP(dof, input_size, hidden, layers, dof, act, init)
         self.damping = nn.Parameter(torch.full((dof,), -3.0)) if damping else None
 
     def condition(self, x: torch.Tensor) -> torch.Tensor:
         return self.force.condition(x)
 
     def forward(self, h: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        create_graph = torch.is_grad_enabled() and h.requires_grad  # else: acting, or the
-        with torch.enable_grad():  # adjoint's forward pass, where no graph is kept
-            u = h if create_graph else h.detach().requires_grad_(True)
+        # With grad enabled the graph of dH/du is kept even if h needs no grad (the zero
+        # initial state of a sequence): the energy net's parameters need it. Without grad
+        # (acting, the adjoint's forward pass) dH/du is computed and no graph is kept.
+        create_graph = torch.is_grad_enabled()
+        with torch.enable_grad():
+            u = h if create_graph and h.requires_grad else h.detach().requires_grad_(True)
             grad = torch.autograd.grad(self.energy(u).sum(), u,
                                        create_graph=create_graph)[0]
         dh_dq, dh_dp = grad.chunk(2, -1)
@@ -130,6 +169,10 @@ class Dynamics(nn.Module):
         return torch.cat([dh, torch.zeros_like(x)], -1)
 
 
+def _at_least_fp32(x: torch.Tensor) -> torch.Tensor:
+    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+
+
 class ODECell(DeterministicCell):
     """h' = ODESolve(field, h, [0, tau]) with x held constant; same interface as GRUCell.
 
@@ -147,18 +190,23 @@ class ODECell(DeterministicCell):
 
     def __init__(self, field: nn.Module, size: int, tau: float = 1.0, method: str = "rk4",
                  steps: int = 1, rtol: float = 1e-3, atol: float = 1e-4,
-                 adjoint: bool = False) -> None:
+                 adjoint: bool = False, initial: str = "state", input_size: int = 0) -> None:
         super().__init__()
-        if method not in FIXED_STEP_METHODS + ADAPTIVE_METHODS:
-            raise ValueError(f"unknown ODE method {method!r}; allowed: "
-                             f"{', '.join(FIXED_STEP_METHODS + ADAPTIVE_METHODS)}")
+        if method not in METHODS:
+            raise ValueError(f"unknown ODE method {method!r}; allowed: {', '.join(METHODS)}")
+        if initial not in INITIAL_STATES:
+            raise ValueError(f"unknown ode_initial {initial!r}; allowed: "
+                             f"{', '.join(INITIAL_STATES)}")
         self.size = size
         self.dynamics = Dynamics(field, size)
+        # initial "input": u(0) = h + Linear(x), the cell's input lifted into the state
+        self.lift = glorot_(nn.Linear(input_size, size)) if initial == "input" else None
         self.register_buffer("times", torch.tensor([0.0, tau]), persistent=False)
         self.register_buffer("fractions", torch.linspace(0.0, 1.0, steps + 1), persistent=False)
         self.solver: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol}
         if method in FIXED_STEP_METHODS:  # `steps` equal steps of tau / steps
             self.solver["options"] = {"grid_constructor": self._grid}
+        self.adaptive = method in ADAPTIVE_METHODS
         self.adjoint = adjoint
         self.stepper = (ONE_STEP_SOLVERS[method](func=None, y0=torch.empty(0), atol=atol)
                         if method in ONE_STEP_SOLVERS and not adjoint else None)
@@ -170,13 +218,14 @@ class ODECell(DeterministicCell):
         size = 2 * config.ode_dof if config.ode_dof else config.deter
         fields = {
             "mlp": lambda: MLPField(size, input_size, config.ode_hidden, config.ode_layers,
-                                    config.ode_act),
+                                    config.ode_act, config.ode_init),
             "hamiltonian": lambda: HamiltonianField(size // 2, input_size, config.ode_hidden,
                                                     config.ode_layers, config.ode_act,
-                                                    config.ode_damping),
+                                                    config.ode_damping, config.ode_init),
         }
         return cls(fields[config.ode_field](), size, config.ode_tau, config.ode_method,
-                   config.ode_steps, config.ode_rtol, config.ode_atol, config.ode_adjoint)
+                   config.ode_steps, config.ode_rtol, config.ode_atol, config.ode_adjoint,
+                   config.ode_initial, input_size)
 
     def _grid(self, func: Any, y0: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """The fixed-step time grid from t[0] to t[-1] (torchdiffeq's `grid_constructor`:
@@ -192,16 +241,27 @@ class ODECell(DeterministicCell):
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         start = time.perf_counter()
-        if self.adjoint:
-            y0 = torch.cat([h, x.to(h.dtype)], -1)  # x may be bf16 under autocast
-            h = odeint_adjoint(self.dynamics, y0, self.times, **self.solver)[-1][..., :self.size]
+        if self.adaptive:  # error control at rtol ~1e-7 is meaningless in bf16: fp32 here
+            with torch.autocast(h.device.type, enabled=False):
+                h = self._solve(_at_least_fp32(x), _at_least_fp32(h))
         else:
-            self.dynamics.context = self.dynamics.field.condition(x)
-            h = (self._fixed_grid(h) if self.stepper is not None
-                 else odeint(self.dynamics, h, self.times, **self.solver)[-1])
-            self.dynamics.context = None
+            h = self._solve(x, h)
+        if h.is_cuda:  # time the kernels, not their launches
+            torch.cuda.synchronize(h.device)
         self._calls += 1
         self._seconds += time.perf_counter() - start
+        return h
+
+    def _solve(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        if self.lift is not None:
+            h = h + self.lift(x).to(h.dtype)
+        if self.adjoint:
+            y0 = torch.cat([h, x.to(h.dtype)], -1)  # x may be bf16 under autocast
+            return odeint_adjoint(self.dynamics, y0, self.times, **self.solver)[-1][..., :self.size]
+        self.dynamics.context = self.dynamics.field.condition(x)
+        h = (self._fixed_grid(h) if self.stepper is not None
+             else odeint(self.dynamics, h, self.times, **self.solver)[-1])
+        self.dynamics.context = None
         return h
 
     def stats(self) -> dict[str, float]:

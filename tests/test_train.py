@@ -25,7 +25,8 @@ def scalars(logdir: pathlib.Path) -> EventAccumulator:
     return events
 
 
-@pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "ode_bird"])
+@pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "ode_bird",
+                                     "dreamer_window"])
 def test_debug_run_writes_everything_and_resumes(tmp_path, variant):
     logdir = tmp_path / "run"
     first = train("--configs", "defaults", "debug", "--variant", variant, "--steps", "400",
@@ -73,6 +74,9 @@ def test_debug_run_writes_everything_and_resumes(tmp_path, variant):
     (["--steps", "-1"], "steps=-1 must be > 0"),
     (["--action_repeat", "0"], "action_repeat=0 must be > 0"),
     (["--batch_length", "500"], "batch_length=500 exceeds the episode length"),
+    (["--variant", "ode", "--ode_method", "tsit5"], "ode_method='tsit5' is not allowed"),
+    (["--variant", "ode_hamiltonian", "--ode_act", "elu"], "ode_act='elu' is not allowed"),
+    (["--eval_action", "mean"], "eval_action='mean' is not allowed"),
 ])
 def test_argument_errors_exit_2_without_writing(tmp_path, args, message):
     logdir = tmp_path / "run"
@@ -112,3 +116,39 @@ def test_incompatible_logdir_is_refused_unless_allowed(tmp_path):
     allowed = train("--configs", "defaults", "debug", "--steps", "400", "--logdir", str(logdir),
                     "--eval_episodes", "2", "--batch_size", "8", "--allow-config-change")
     assert allowed.returncode == 0, allowed.stderr
+
+
+def test_logdir_under_a_file_exits_2_with_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    result = train("--configs", "defaults", "debug", "--logdir", str(blocker / "run"))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "is a file" in result.stderr
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_failed_checkpoint_write_exits_1_and_keeps_the_last_checkpoint(tmp_path):
+    logdir = tmp_path / "run"
+    assert train("--configs", "defaults", "debug", "--steps", "200", "--logdir",
+                 str(logdir)).returncode == 0
+    before = (logdir / "checkpoint.pt").read_bytes()
+    (logdir / "checkpoint.pt.tmp").mkdir()  # the next checkpoint write fails (EISDIR)
+    failed = train("--configs", "defaults", "debug", "--steps", "400", "--logdir", str(logdir))
+    assert failed.returncode == 1 and "Traceback" not in failed.stderr
+    assert "could not write" in failed.stderr and "checkpoint.pt" in failed.stderr
+    assert "last checkpoint (env step 200) is intact" in failed.stderr
+    assert (logdir / "checkpoint.pt").read_bytes() == before
+    (logdir / "checkpoint.pt.tmp").rmdir()
+    resumed = train("--configs", "defaults", "debug", "--steps", "400", "--logdir", str(logdir))
+    assert resumed.returncode == 0, resumed.stderr
+
+
+def test_a_bug_raising_value_error_is_not_hidden_as_an_input_error(tmp_path, monkeypatch):
+    import train as entry
+    from dreamer import trainer
+
+    def broken(*args, **kwargs):
+        raise ValueError("a bug, not bad input")
+    monkeypatch.setattr(trainer, "Trainer", broken)
+    with pytest.raises(ValueError, match="a bug"):
+        entry.main(["--configs", "defaults", "debug", "--logdir", str(tmp_path / "run")])

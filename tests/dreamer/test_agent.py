@@ -4,9 +4,12 @@ import pytest
 import torch
 
 from dreamer.agent import Dreamer
+from dreamer.world_model import preprocess
+from models import RSSM
 
 
-@pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "ode_bird"])
+@pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "ode_bird",
+                                     "dreamer_window"])
 def test_update_changes_all_networks_and_is_finite(variant, make_config, batch_for):
     config = make_config(variant)
     torch.manual_seed(0)
@@ -41,8 +44,26 @@ def test_act_explore_and_mode(make_config):
     action, state = agent.act(image, None, explore=True)
     assert action.shape == (3, 2) and action.abs().max() <= 1
     mode, (latent, previous) = agent.act(image, state, explore=False)
-    assert mode.shape == (3, 2) and mode.abs().max() < 1
+    assert mode.shape == (3, 2) and mode.abs().max() <= 1
     assert torch.equal(previous, mode) and latent.deter.shape == (3, config.deter)
+
+
+def test_evaluation_action_follows_eval_action(make_config):
+    """At init the actor's std is 5 (init_std): DreamerV1's sample mode is then nearly
+    bang-bang, while tanh(mean) stays inside (-1, 1) near tanh of a small mean."""
+    image = torch.randint(0, 256, (16, 3, 64, 64), dtype=torch.uint8)
+    actions = {}
+    for rule in ("sample_mode", "tanh_mean"):
+        torch.manual_seed(0)
+        agent = Dreamer(make_config(eval_action=rule), 2, torch.device("cpu"))
+        actions[rule] = agent.act(image, None, explore=False)[0]
+        latent = agent.world_model.rssm.obs_step(
+            agent.world_model.rssm.initial(16), torch.zeros(16, 2),
+            agent.world_model.encoder(preprocess(image)))
+    dist = agent.behavior.actor(RSSM.feat(latent))
+    assert actions["tanh_mean"].abs().max() < 0.9
+    assert actions["sample_mode"].abs().min() > 0.95  # bang-bang, as in the reference
+    assert dist.std.min() > 4.0
 
 
 def test_act_runs_in_fp32_with_precision_bf16(make_config):

@@ -27,8 +27,9 @@ def test_imagine_ahead_shapes(make_config):
     agent = Dreamer(config, 2, torch.device("cpu"))
     rssm = agent.world_model.rssm
     start = rssm.initial(6)
-    states, log_probs = imagine_ahead(rssm, agent.behavior.actor, start, config.horizon)
+    states, actions, log_probs = imagine_ahead(rssm, agent.behavior.actor, start, config.horizon)
     assert states.deter.shape == (config.horizon, 6, config.deter)
+    assert actions.shape == (config.horizon, 6, 2) and actions.abs().max() <= 1
     assert log_probs.shape == (config.horizon, 6)
 
 
@@ -43,4 +44,7 @@ def test_actor_gets_gradient_through_dynamics_and_value_only_from_its_loss(make_
     assert sum(g.abs().sum() for g in actor_grads) > 0
     value_grads = torch.autograd.grad(value_loss, agent.value_params, retain_graph=True)
     assert sum(g.abs().sum() for g in value_grads) > 0
-    assert {"actor_loss", "value_loss", "imag_return", "action_ent"} <= set(metrics)
+    assert {"actor_loss", "value_loss", "imag_return", "imag_value", "action_ent",
+            "actor_std", "action_bound_frac"} <= set(metrics)
+    assert metrics["actor_std"] > 4.0  # init_std 5 (debug keeps DreamerV1's)
+    assert 0 <= metrics["action_bound_frac"] <= 1

@@ -80,3 +80,30 @@ def test_save_and_load_round_trip(tmp_path):
     config = compose(["defaults", "debug"], "ode")
     configuration.save(config, tmp_path / "config.yaml")
     assert configuration.load(tmp_path / "config.yaml") == dict(config)
+
+
+def test_ode_methods_are_the_cells_list():
+    from models.ode import METHODS
+    with pytest.raises(ConfigError, match="tsit5"):
+        compose(["defaults"], "ode", {"ode_method": "tsit5"})
+    for method in METHODS:
+        assert compose(["defaults"], "ode", {"ode_method": method}).ode_method == method
+
+
+def test_hamiltonian_field_needs_a_smooth_activation():
+    assert compose(["defaults"], "ode_hamiltonian").ode_act == "tanh"
+    with pytest.raises(ConfigError, match="ode_act='elu'"):
+        compose(["defaults"], "ode_hamiltonian", {"ode_act": "elu"})
+
+
+def test_noda_authors_block_is_the_published_solver():
+    config = compose(["defaults", "noda_authors"], "ode")
+    assert (config.ode_act, config.ode_init, config.ode_method, config.ode_rtol,
+            config.ode_atol, config.ode_tau) == ("tanh", "orthogonal", "dopri5", 1e-7, 1e-7, 0.1)
+    assert config.eval_action == "sample_mode"
+
+
+def test_dreamer_window_is_bird_without_weights_or_entropy():
+    config = compose(["defaults"], "dreamer_window")
+    assert (config.objective, config.bird_reweight_clip, config.bird_ent_alpha,
+            config.bird_buffer_episodes) == ("bird", 0.0, 0.0, 100)

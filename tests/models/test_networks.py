@@ -69,3 +69,19 @@ def test_tanh_normal_log_prob_matches_change_of_variables():
     expected = (base - torch.log(1 - action.square())).sum(-1)
     torch.testing.assert_close(log_prob, expected, rtol=1e-4, atol=1e-4)
     assert math.isfinite(dist.entropy().item())
+
+
+def test_sample_mode_is_near_the_mode_of_the_squashed_density():
+    """Hand examples: for Normal(m, s) squashed by tanh, the density of y = tanh(x) is
+    maximal where d/dx [-(x - m)^2 / 2s^2 - log(1 - tanh(x)^2)] = 0, i.e.
+    x = m + 2 s^2 tanh(x)."""
+    torch.manual_seed(0)
+    # m = 1, s = 0.05: x* = 1 + 0.005 tanh(x*) ~ 1.0038, y* = tanh(x*) ~ 0.7634
+    dist = TanhNormal(torch.full((64, 1), 1.0), torch.full((64, 1), 0.05))
+    mode = dist.sample_mode(100)
+    assert mode.shape == (64, 1)
+    assert (mode - 0.7634).abs().max() < 0.02
+    # m = 0, s = 2: x* = 8 tanh(x*) ~ 8, y* ~ 1 - 2e-7: the evaluated action is bang-bang
+    dist = TanhNormal(torch.zeros(64, 1), torch.full((64, 1), 2.0))
+    assert (dist.sample_mode(100).abs() > 0.99).all()
+    assert dist.mode().abs().max() == 0  # tanh(mean) is another policy

@@ -109,6 +109,7 @@ def test_adjoint_gradients_match_direct_backprop():
 def test_hamiltonian_field_conserves_energy_without_force():
     torch.manual_seed(0)
     field = HamiltonianField(3, 5, 32, 2, "softplus", damping=False).double()
+    nn.init.xavier_uniform_(field.energy[-1].weight)  # an energy of order 1, not the small start
     nn.init.zeros_(field.force.rest[-1].weight)  # Q = 0
     nn.init.zeros_(field.force.rest[-1].bias)
     cell = ODECell(field, 6, tau=0.5, method="rk4", steps=50).double()
@@ -122,6 +123,7 @@ def test_hamiltonian_field_conserves_energy_without_force():
 def test_hamiltonian_damping_dissipates_energy():
     torch.manual_seed(0)
     field = HamiltonianField(3, 5, 32, 2, "softplus", damping=True).double()
+    nn.init.xavier_uniform_(field.energy[-1].weight)
     nn.init.zeros_(field.force.rest[-1].weight)
     nn.init.zeros_(field.force.rest[-1].bias)
     with torch.no_grad():
@@ -169,3 +171,64 @@ def test_one_step_methods_equal_odeint_to_the_bit(method, field):
     for ours, reference in zip(*results):
         torch.testing.assert_close(ours, reference, rtol=0, atol=0)
     assert cell.stats()["ode_nfe"] > 0
+
+
+def test_hamiltonian_energy_net_gets_gradients_from_a_state_without_grad():
+    """The zero initial state of observe() needs no grad; the energy net still must learn."""
+    torch.manual_seed(0)
+    field = HamiltonianField(3, 5, 16, 2, "tanh")
+    cell = ODECell(field, 6, method="euler", steps=1)
+    h = torch.zeros(4, 6)
+    h[:, :3] = 0.5  # a point where dH/du depends on the energy's weights
+    cell(torch.randn(4, 5), h).square().sum().backward()
+    grads = [p.grad for p in field.energy.parameters()]
+    assert all(g is not None for g in grads[:-1])  # the output bias cannot reach dH/du
+    assert all(g.abs().sum() > 0 for g in grads[:-1])
+
+
+def test_hamiltonian_field_rejects_an_activation_without_curvature():
+    with pytest.raises(ValueError, match="elu"):
+        HamiltonianField(2, 3, 8, 1, "elu")
+
+
+@pytest.mark.parametrize("field", ["mlp", "hamiltonian"])
+def test_fields_start_small_with_glorot_small(field):
+    torch.manual_seed(0)
+    fields = {"mlp": lambda: MLPField(100, 100, 100, 2, "elu"),
+              "hamiltonian": lambda: HamiltonianField(50, 100, 100, 2, "tanh")}
+    cell = ODECell(fields[field](), 100, tau=1.0, method="rk4")
+    h = torch.randn(64, 100)
+    change = (cell(torch.randn(64, 100), h) - h).norm() / h.norm()
+    assert change < 0.03
+
+
+def test_orthogonal_init_as_the_noda_authors():
+    field = MLPField(8, 4, 12, 2, "tanh", init="orthogonal")
+    last = field.rest[-1]
+    assert last.bias is None
+    weight = last.weight  # [8, 12]: orthonormal rows
+    torch.testing.assert_close(weight @ weight.T, torch.eye(8), rtol=1e-5, atol=1e-5)
+    first = torch.cat([field.state_in.weight, field.input_in.weight], 1)  # [12, 12]
+    torch.testing.assert_close(first @ first.T, torch.eye(12), rtol=1e-5, atol=1e-5)
+    assert torch.equal(field.input_in.bias, torch.zeros(12))
+
+
+def test_input_initial_state_lifts_x_into_the_ode_state():
+    torch.manual_seed(0)
+    field = MLPField(6, 4, 8, 1, "tanh")
+    nn.init.zeros_(field.rest[-1].weight)  # zero field: u(tau) = u(0)
+    cell = ODECell(field, 6, method="rk4", initial="input", input_size=4)
+    x, h = torch.randn(3, 4), torch.randn(3, 6)
+    torch.testing.assert_close(cell(x, h), h + cell.lift(x))
+    with pytest.raises(ValueError, match="ode_initial"):
+        ODECell(field, 6, initial="output", input_size=4)
+
+
+def test_adaptive_methods_integrate_in_fp32_under_bf16_autocast():
+    torch.manual_seed(0)
+    cell = ODECell(MLPField(6, 4, 8, 2, "tanh", init="orthogonal"), 6, tau=0.1,
+                   method="dopri5", rtol=1e-7, atol=1e-7)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = cell(torch.randn(3, 4).bfloat16(), torch.randn(3, 6))
+    assert out.dtype == torch.float32
+    assert cell.stats()["ode_nfe"] < 100  # a smooth field over 0.1 needs few steps
