@@ -83,6 +83,46 @@ defaults:
   adam_eps: 1.0e-7
   grad_clip: 100.0
   max_nonfinite: 10         # consecutive skipped (non-finite) updates before the run stops
+  # ---- State-based agents (variants sac, td3, ae_sac, noda_sac on gym_* tasks) ----------
+  # Spinning Up's SAC / TD3 defaults, which the paper used ("Experimental Details"). Shared
+  # with the pixel side: task, seed, steps, device, gamma, log_every, checkpoint_every,
+  # max_nonfinite. The `mf_*` sizes live here (not in the variant blocks) so that the
+  # `debug` preset shrinks them.
+  mf_hidden: 256            # actor and critics: mf_layers hidden layers of this width (ReLU)
+  mf_layers: 2
+  mf_lr: 0.001              # Adam, actor and critics (spinning up's pi_lr = q_lr)
+  mf_batch_size: 100        # sac, td3 (spinning up; the paper keeps it)
+  model_batch_size: 256     # ae_sac, noda_sac: SAC's and the model's batch (paper: B1 = B2 = 256)
+  mf_replay_size: 1000000   # real transitions kept (FIFO)
+  mf_start_steps: 10000     # uniform random actions before the policy acts
+  mf_update_after: 1000     # env steps before the first update
+  mf_update_every: 50       # env steps between update phases; a phase runs as many updates
+  mf_polyak: 0.995          # target networks: theta' <- polyak theta' + (1 - polyak) theta
+  mf_max_ep_len: 1000       # env steps per episode (Pendulum-v1 keeps its 200)
+  mf_eval_every: 4000       # env steps between evaluations (the paper's figure)
+  mf_eval_episodes: 10      # deterministic policy (SAC: tanh of the mean)
+  mf_threads: 1             # torch intra-op threads per run (the updates are overhead-bound)
+  sac_alpha: 0.2            # fixed entropy coefficient (spinning up; the paper)
+  sac_autotune: false       # option: learn alpha towards entropy -|A| (SB3's default)
+  td3_act_noise: 0.1        # exploration noise std
+  td3_target_noise: 0.2     # target policy smoothing std
+  td3_noise_clip: 0.5
+  td3_policy_delay: 2
+  # NODA-SAC / AE-SAC (Algorithms NODA-SAC, G, T2 of the paper's appendix). The simulator
+  # also reads ode_dof (latent 2K), ode_field, ode_method, ode_rtol, ode_atol, ode_tau,
+  # ode_hidden, ode_layers, ode_act, ode_init; the variant blocks set the solver keys.
+  sim_transition: ode       # ode: NODA | mlp: AE (u' = MLP([u, a]))
+  sim_hidden: 128           # encoder / decoder / reward width (authors' simulator_hidden_dim)
+  sim_layers: 2             # encoder / decoder hidden layers
+  sim_mu: 0.5               # T2: mu (recon + pred) + (1 - mu) reward (paper: 0.5 / 0.5)
+  sim_lr: 0.001             # Adam (authors' simulator_lr; the paper's Ant study)
+  sim_weight_decay: 0.0     # paper: none given; authors' NODA.py: 1e-5 (an option)
+  sim_every: 50             # N2: env steps between imagined generations (paper: not given;
+                            #     one per update phase, as spinning up's 50-step cycle)
+  sim_rollout: 10           # N3: model steps per generation (authors' imagine_step = 10)
+  sim_updates: 1            # SAC updates on imagined batches per generation (Algorithm 1: 1)
+  sim_buffer_size: 1000000  # D_m, imagined transitions kept (authors: = the replay size)
+  sim_real_updates: true    # false: SAC trains on imagined batches only (authors' SSAC.py)
 
 # Smaller networks and batches: trains in about 15 minutes on a 2-core laptop CPU.
 cpu:
@@ -134,6 +174,21 @@ debug:
   horizon: 5
   ode_hidden: 16
   bird_buffer_episodes: 4
+  # state-based agents (gym_* tasks)
+  mf_hidden: 16
+  mf_batch_size: 8
+  model_batch_size: 8
+  mf_replay_size: 10000
+  mf_start_steps: 100
+  mf_update_after: 50
+  mf_update_every: 25
+  mf_max_ep_len: 100
+  mf_eval_every: 200
+  mf_eval_episodes: 1
+  sim_hidden: 16
+  sim_every: 50
+  sim_rollout: 2
+  sim_buffer_size: 1000
 
 # NODA as its authors published it (NODA_tianshou `NODA.py`): tanh field with orthogonal
 # init, dopri5 at rtol = atol = 1e-7 over tau = 0.1. Use with `--variant ode`
@@ -172,3 +227,35 @@ dreamer_window:             # Dreamer on BIRD's replay window: BIRD with weights
   objective: bird
   bird_reweight_clip: 0.0
   bird_ent_alpha: 0.0
+
+# State-based variants (gym_* tasks; `python train.py --task gym_hopper --variant sac`).
+# Sizes and schedule are the `mf_*` / `sim_*` keys of `defaults` (shrunk by `debug`).
+# Each block's task (gym_hopper) is the variant's default task, as it is merged after
+# the presets; `--task` picks another.
+sac:
+  task: gym_hopper
+  action_repeat: 1
+td3:
+  task: gym_hopper
+  action_repeat: 1
+ae_sac:                     # AE: NODA's ODE replaced by an MLP of the same size
+  task: gym_hopper
+  action_repeat: 1
+  sim_transition: mlp
+  ode_dof: 4                # latent 2K = 8 (authors' simulator_latent_dim)
+  ode_act: tanh
+  ode_init: orthogonal
+  ode_layers: 2
+noda_sac:                   # NODA: the authors' field and solver (NODA_tianshou NODA.py)
+  task: gym_hopper
+  action_repeat: 1
+  sim_transition: ode
+  ode_dof: 4                # latent 2K = 8 (authors' simulator_latent_dim)
+  ode_field: mlp            # --ode_field hamiltonian: the Hamiltonian field
+  ode_act: tanh
+  ode_init: orthogonal
+  ode_method: dopri5
+  ode_rtol: 1.0e-7
+  ode_atol: 1.0e-7
+  ode_tau: 0.1
+  ode_layers: 2

@@ -1,7 +1,11 @@
-"""Train a Dreamer agent on a pixel DeepMind Control task.
+"""Train a Dreamer agent on a pixel DeepMind Control task, or a state agent on a Gymnasium task.
 
     python train.py --task dmc_walker_walk --variant gru --configs defaults cpu \
         --seed 0 --steps 100000 --logdir runs/walker_gru_s0 --device auto
+    python train.py --task gym_hopper --variant noda_sac --steps 200000
+
+Pixel (dmc_*) tasks take the variants gru, ode, ode_hamiltonian, bird, ode_bird,
+dreamer_window; state (gym_*) tasks take sac, td3, ae_sac, noda_sac.
 
 Any key of configs.yaml can be set as `--key value`. Rerunning the same command resumes
 the run in its logdir. Errors in the arguments exit with code 2 before anything is written.
@@ -19,7 +23,7 @@ from dreamer import config as configuration
 # Keys that may change when a run resumes; any other difference is refused.
 RESUMABLE_CHANGES = ("steps", "device", "log_every", "video_every", "checkpoint_every",
                      "eval_every", "eval_episodes", "max_nonfinite", "compile",
-                     "replay_ram_steps")
+                     "replay_ram_steps", "mf_eval_every", "mf_eval_episodes", "mf_threads")
 
 
 def build_parser(blocks: dict, tasks: list[str]) -> argparse.ArgumentParser:
@@ -32,7 +36,7 @@ def build_parser(blocks: dict, tasks: list[str]) -> argparse.ArgumentParser:
     parser.add_argument("--configs", nargs="+", default=["defaults"],
                         help="config blocks to merge, left to right (default: defaults)")
     parser.add_argument("--variant", default=None,
-                        help=f"world-model variant: {', '.join(configuration.VARIANTS)}")
+                        help=f"variant: {', '.join(configuration.VARIANTS)}")
     parser.add_argument("--logdir", default=None,
                         help="run folder (default: runs/<task>_<variant>_s<seed>)")
     parser.add_argument("--allow-config-change", action="store_true",
@@ -82,8 +86,10 @@ def main(argv: list[str] | None = None) -> int:
         logdir = pathlib.Path(args.logdir or f"runs/{config.task}_{config.variant}_s{config.seed}")
         check_logdir(logdir)
         check_resume(logdir, config, args.allow_config_change)
-        from dreamer.trainer import NonFiniteError, Trainer
-        trainer = Trainer(config, logdir)
+        from dreamer.agents import make_trainer, trainer_module
+        family = trainer_module(config.variant)  # Dreamer's trainer or the state trainer
+        NonFiniteError = family.NonFiniteError
+        trainer = make_trainer(config, logdir)
     except (configuration.ConfigError, RenderingError, TaskError, WriteError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -92,8 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if trainer.resumed_from is not None:
         print(f"resuming {logdir} at env step {trainer.resumed_from}", flush=True)
-    from dreamer.trainer import eval_rule
-    print(f"evaluation actions: {eval_rule(config)}", flush=True)
+    print(f"evaluation actions: {family.eval_rule(config)}", flush=True)
     try:
         trainer.run()
     except NonFiniteError as error:

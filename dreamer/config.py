@@ -18,7 +18,10 @@ from dreamer.checkpoint import atomic_write
 from models.ode import FIELD_INITS, INITIAL_STATES, METHODS, SMOOTH_ACTIVATIONS
 
 CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "configs.yaml"
-VARIANTS = ("gru", "ode", "ode_hamiltonian", "bird", "ode_bird", "dreamer_window")
+PIXEL_VARIANTS = ("gru", "ode", "ode_hamiltonian", "bird", "ode_bird", "dreamer_window")
+STATE_VARIANTS = ("sac", "td3", "ae_sac", "noda_sac")  # gym_* tasks (dreamer/state_trainer.py)
+VARIANTS = PIXEL_VARIANTS + STATE_VARIANTS
+STATE_TASK_PREFIX = "gym_"
 CHOICES = {
     "variant": VARIANTS,
     "precision": ("32", "bf16"),
@@ -31,6 +34,7 @@ CHOICES = {
     "ode_initial": INITIAL_STATES,
     "eval_action": ("sample_mode", "tanh_mean"),
     "objective": ("dreamer", "bird"),
+    "sim_transition": ("ode", "mlp"),
 }
 POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",
             "eval_every", "eval_episodes", "log_every", "checkpoint_every", "batch_size",
@@ -39,11 +43,17 @@ POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",
             "ode_hidden", "ode_layers", "model_lr", "value_lr", "actor_lr", "adam_eps",
             "grad_clip", "ode_tau", "ode_rtol", "ode_atol", "max_nonfinite",
             "bird_buffer_episodes", "actor_init_std", "actor_mean_scale",
-            "eval_mode_samples")
+            "eval_mode_samples", "mf_hidden", "mf_layers", "mf_lr", "mf_batch_size",
+            "model_batch_size", "mf_replay_size", "mf_update_every", "mf_max_ep_len",
+            "mf_eval_every", "mf_eval_episodes", "mf_threads", "sac_alpha", "td3_policy_delay",
+            "sim_hidden", "sim_layers", "sim_lr", "sim_every",
+            "sim_buffer_size")
 NON_NEGATIVE = ("seed", "prefill", "train_steps", "pretrain", "expl_noise", "video_every",
                 "free_nats", "kl_scale", "min_std", "actor_min_std", "ode_dof",
-                "bird_reweight_clip", "bird_ent_alpha")
-UNIT_INTERVAL = ("gamma", "lambda_")
+                "bird_reweight_clip", "bird_ent_alpha", "mf_start_steps", "mf_update_after",
+                "td3_act_noise", "td3_target_noise", "td3_noise_clip", "sim_weight_decay",
+                "sim_updates", "sim_rollout")
+UNIT_INTERVAL = ("gamma", "lambda_", "mf_polyak", "sim_mu")
 
 
 class ConfigError(ValueError):
@@ -174,6 +184,20 @@ def validate(config: Config) -> None:
     for key in UNIT_INTERVAL:
         if not 0 <= config[key] <= 1:
             raise ConfigError(f"{key}={config[key]!r} must be in [0, 1]")
+    state_task = config.task.startswith(STATE_TASK_PREFIX)
+    if state_task != (config.variant in STATE_VARIANTS):
+        family = "state (gym_*)" if state_task else "pixel (dmc_*)"
+        allowed = STATE_VARIANTS if state_task else PIXEL_VARIANTS
+        raise ConfigError(f"variant {config.variant!r} does not run on the {family} task "
+                          f"{config.task!r}; variants for it: {', '.join(allowed)}")
+    if config.variant in STATE_VARIANTS:
+        if config.action_repeat != 1:
+            raise ConfigError(f"action_repeat={config.action_repeat} is not supported by "
+                              f"state variant {config.variant!r} (the paper's MuJoCo runs "
+                              f"repeat no actions); use 1")
+        if config.variant in ("ae_sac", "noda_sac") and config.ode_dof == 0:
+            raise ConfigError(f"ode_dof=0: variant {config.variant!r} needs K > 0 "
+                              f"(the simulator's latent is 2K)")
     if config.image_size != 64:
         raise ConfigError(f"image_size={config.image_size} is not supported; the conv "
                           f"encoder and decoder are built for 64")

@@ -1,0 +1,95 @@
+"""train.py with the state-based variants on Gymnasium tasks (debug preset), and bad input."""
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def train(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.parametrize("variant", ["sac", "td3", "ae_sac", "noda_sac"])
+def test_debug_run_writes_everything(tmp_path, variant):
+    logdir = tmp_path / "run"
+    start = time.time()
+    run = train("--configs", "defaults", "debug", "--task", "gym_hopper", "--variant", variant,
+                "--steps", "400", "--logdir", str(logdir))
+    assert run.returncode == 0, run.stderr
+    assert "step      400/400" in run.stdout and "done:" in run.stdout
+    print(f"{variant}: {time.time() - start:.1f} s")
+    for name in ("config.yaml", "checkpoint.pt", "metrics.jsonl", "done.json"):
+        assert (logdir / name).exists(), name
+    rows = [json.loads(line) for line in (logdir / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows if "eval_return" in r] == [200, 400]
+    events = EventAccumulator(str(logdir), size_guidance={"scalars": 0})
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"eval_return", "train_return", "critic_loss", "actor_loss", "q_mean", "fps"} <= tags
+    if variant in ("ae_sac", "noda_sac"):
+        assert {"sim_loss", "pred_loss", "recon_loss", "reward_loss", "heldout_pred_loss",
+                "heldout_reward_loss", "imagined_transitions", "imagined_critic_loss"} <= tags
+    if variant == "noda_sac":
+        assert {"ode_nfe", "imagine_nfe"} <= tags
+    saved = torch.load(logdir / "checkpoint.pt", weights_only=True)
+    assert saved["step"] == 400 and saved["counters"]["updates"] == 375  # 25 per 25 steps from 50
+
+
+def test_hamiltonian_field_and_kill_9_resume(tmp_path):
+    logdir = tmp_path / "run"
+    args = ["--configs", "defaults", "debug", "--task", "gym_hopper", "--variant", "noda_sac",
+            "--ode_field", "hamiltonian", "--steps", "600", "--checkpoint_every", "50",
+            "--logdir", str(logdir)]
+    process = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not (logdir / "checkpoint.pt").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert (logdir / "checkpoint.pt").exists() and not (logdir / "done.json").exists()
+    again = train(*args)
+    assert again.returncode == 0, again.stderr
+    assert "resuming" in again.stdout and "step      600/600" in again.stdout
+    rows = [json.loads(line) for line in (logdir / "metrics.jsonl").read_text().splitlines()]
+    steps = [r["step"] for r in rows if "eval_return" in r]
+    assert steps == sorted(set(steps)) and steps[-1] == 600
+    assert any("ode_nfe" in r for r in rows)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--task", "dmc_walker_walk", "--variant", "sac"], "variant 'sac' does not run on the pixel"),
+    (["--task", "gym_hopper", "--variant", "gru"], "variant 'gru' does not run on the state"),
+    (["--task", "gym_hoper", "--variant", "sac"], "did you mean gym_hopper"),
+    (["--variant", "sac", "--action_repeat", "2"], "action_repeat=2"),
+    (["--variant", "noda_sac", "--ode_dof", "0"], "ode_dof=0"),
+    (["--variant", "noda_sac", "--sim_transition", "gru"], "sim_transition='gru'"),
+    (["--variant", "sac", "--mf_polyak", "1.5"], "mf_polyak=1.5"),
+    (["--variant", "sac", "--mf_batch_size", "0"], "mf_batch_size=0"),
+    (["--variant", "noda_sac", "--ode_field", "hamiltonian", "--ode_act", "elu"], "ode_act='elu'"),
+])
+def test_bad_input_exits_2_before_writing(tmp_path, args, message):
+    logdir = tmp_path / "run"
+    run = train("--configs", "defaults", "debug", *args, "--logdir", str(logdir))
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert message in run.stderr and len(run.stderr.strip().splitlines()) == 1, run.stderr
+    assert not logdir.exists()
+
+
+def test_help_lists_the_state_tasks_and_variants():
+    run = train("--help")
+    assert run.returncode == 0
+    for name in ("gym_hopper", "gym_inverted_pendulum", "gym_half_cheetah", "gym_ant",
+                 "gym_pendulum", "dmc_walker_walk", "noda_sac", "ae_sac", "td3"):
+        assert name in run.stdout, name
