@@ -112,7 +112,13 @@ def update_steps(preset: str, variant: str, precision: str, overrides: dict[str,
         loss.backward()
         agent.optimizers["model"].step()
 
-    return {"update": lambda: agent.update(batch), "world_model": world_model_step}
+    def nfe() -> float | None:
+        """ODE function evaluations per RSSM step over one update (None for the GRU)."""
+        agent.world_model.rssm.cell.stats()
+        agent.update(batch)
+        return agent.world_model.rssm.cell.stats().get("ode_nfe")
+
+    return {"update": lambda: agent.update(batch), "world_model": world_model_step, "nfe": nfe}
 
 
 def per_round_ratios(times: dict, name: Any, reference: Any) -> list[float]:
@@ -157,7 +163,7 @@ def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
             "behavior": max(update - world_model, 0.0),
             "ratio_to_gru": per_round_median(times["update"], (label, precision),
                                              ("gru", precision)),
-            "peak_memory_mb": memory}
+            "peak_memory_mb": memory, "ode_nfe": step["nfe"]()}
     for precision, (_, matmul_flops) in matmuls.items():
         # FlopCounterMode's module hooks do not support the Hamiltonian field's nested
         # autograd.grad; the FLOPs only serve gru's MFU.
@@ -259,15 +265,19 @@ def main() -> int:
           f"bf16 {results['peak_tflops']['bf16']:.2f} TFLOP/s", flush=True)
 
     # (variant label, variant, overrides); the solver variants run at the cpu preset only.
+    noda_authors = configuration.load_blocks()["noda_authors"]  # NODA as published
     main_variants = [("gru", "gru", {}), ("ode", "ode", {}), ("bird", "bird", {}),
+                     ("gru_torch_kernels", "gru", {"kernels": "torch"}),  # the kernels switch
                      ("ode_bird", "ode_bird", {}), ("ode_hamiltonian", "ode_hamiltonian", {})]
     solver_variants = [("ode_rk4_2", "ode", {"ode_steps": 2}),
                        ("ode_rk4_4", "ode", {"ode_steps": 4}),
                        ("ode_euler_1", "ode", {"ode_method": "euler"}),
-                       ("ode_dopri5", "ode", {"ode_method": "dopri5"})]
+                       ("ode_dopri5", "ode", {"ode_method": "dopri5"}),
+                       ("ode_noda_authors", "ode", noda_authors),
+                       ("ode_noda_authors_input", "ode", {**noda_authors, "ode_initial": "input"})]
     plan = [("cpu", main_variants + solver_variants, cpu_reps)]
     if not args.quick:
-        plan.append(("defaults", main_variants[:3], reps))
+        plan.append(("defaults", main_variants[:4], reps))
     timings: dict[str, dict[str, dict[str, Any]]] = {}
     for preset, variants, preset_reps in plan:
         for label, by_precision in bench_preset(preset, variants, preset_reps, device).items():
@@ -279,6 +289,7 @@ def main() -> int:
     for key in ("update", "world_model", "behavior"):
         results[f"{key}_seconds"] = pick(timings, key)
     results["ratio_to_gru"] = pick(timings, "ratio_to_gru")  # median of per-round ratios
+    results["ode_nfe_per_rssm_step"] = pick(timings, "ode_nfe")
     gru = {"gru": timings["gru"]}
     results["bf16_speedup"] = {p: by_q["bf16"]["bf16_speedup"]  # median per-round ratio
                                for p, by_q in timings["gru"].items()}
@@ -304,13 +315,15 @@ def main() -> int:
 
 
 def print_table(results: dict[str, Any]) -> None:
-    print("\n| variant | preset | fp32 update (s) | bf16 update (s) | fp32 / gru | bf16 / gru |"
-          "\n|---|---|---|---|---|---|")
+    print("\n| variant | preset | fp32 update (s) | bf16 update (s) | fp32 / gru | bf16 / gru "
+          "| NFE per RSSM step |\n|---|---|---|---|---|---|---|")
     for variant, by_preset in results["update_seconds"].items():
         for preset, seconds in by_preset.items():
             ratio = results["ratio_to_gru"][variant][preset]
+            nfe = results["ode_nfe_per_rssm_step"][variant][preset]["fp32"]
             print(f"| {variant} | {preset} | {seconds['fp32']:.3f} | {seconds['bf16']:.3f} | "
-                  f"{ratio['fp32']:.2f} | {ratio['bf16']:.2f} |")
+                  f"{ratio['fp32']:.2f} | {ratio['bf16']:.2f} | "
+                  f"{'-' if nfe is None else f'{nfe:.1f}'} |")
     peak = results["peak_tflops"]
     print(f"\nmatmul peak: fp32 {peak['fp32']:.2f}, bf16 {peak['bf16']:.2f} TFLOP/s")
     for preset, speedup in results["bf16_speedup"].items():

@@ -12,6 +12,7 @@ from dreamer.config import ConfigError
 from dreamer.objectives import make_objective
 from dreamer.world_model import WorldModel, preprocess
 from models import RSSM, State
+from models.kernels import use_kernels
 
 
 # How a policy acts in evaluation: `sample_mode` is DreamerV1's (the most likely of
@@ -54,6 +55,8 @@ class Dreamer(nn.Module):
         if config.channels_last:
             for net in (self.world_model.encoder.net, self.world_model.decoder.net):
                 net.to(memory_format=torch.channels_last)
+        for net in (self.world_model.encoder, self.world_model.decoder):
+            use_kernels(net, config.kernels, device)  # same parameters, same state_dict
         if config.compile:
             self.world_model.encoder.compile()
             self.world_model.decoder.compile()

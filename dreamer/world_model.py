@@ -14,10 +14,9 @@ def preprocess(image: torch.Tensor) -> torch.Tensor:
     """uint8 [..., 3, 64, 64] -> fp32 [..., 3, 64, 64] in [-0.5, 0.5], channels-last in memory.
 
     The conv nets run channels-last; with the images stored that way too, the encoder's
-    input cast, the decoder's output, the image loss and its gradient need no layout change
-    (the defaults-preset bf16 world-model step: ~2.8 -> 2.4 s). Two passes: the cast with
-    the layout change, then -0.5 + x / 255 in place (36 -> 26 ms at 50 x 50 frames against
-    reordering the uint8 first and casting in the affine op).
+    input cast, the decoder's output, the image loss and its gradient need no layout change.
+    Two passes: the cast with the layout change, then pixels = -0.5 + pixels / 255 in place
+    (`out=` the same tensor: one pass, where `mul_` then `sub_` would be two).
     """
     pixels = image.movedim(-3, -1).to(torch.float32, memory_format=torch.contiguous_format)
     offset = torch.full((), -0.5, device=image.device)  # made on the device: no host copy
@@ -34,9 +33,8 @@ class SquaredError(torch.autograd.Function):
     an fp32 target; the gradient comes back in pred's dtype and layout.
 
     Against mse_loss(pred.float(), target): no cast pass (the subtraction reads bf16 pred
-    itself: 37 -> 23 ms at 50 x 50 frames), no zero-filled gradient buffer, the difference is
-    reused for the gradient in place (the defaults-preset world-model step: ~5% faster in
-    bf16, ~10% in fp32).
+    itself) and no zero-filled gradient buffer; the gradient is computed from the saved
+    difference in one pass.
     """
 
     @staticmethod
@@ -49,8 +47,10 @@ class SquaredError(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
-        diff, = ctx.saved_tensors
-        return diff.mul_(2.0 * grad).to(ctx.pred_dtype), None
+        diff, = ctx.saved_tensors  # not modified: a second backward (retain_graph) works
+        if diff.dtype == ctx.pred_dtype:
+            return diff.mul(2.0 * grad), None
+        return diff.to(ctx.pred_dtype).mul_(2.0 * grad), None
 
 
 class WorldModel(nn.Module):

@@ -11,7 +11,6 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from models.convs import Conv2d, PatchGradConv2d, TransposedConv2d
 
 ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "softplus": nn.Softplus}
 
@@ -39,54 +38,42 @@ def mlp(inp: int, units: int, layers: int, out: int, act: str = "elu") -> nn.Seq
 
 
 class ConvEncoder(nn.Module):
-    """[..., 3, 64, 64] image -> [..., 32 * depth] embedding (4 convs, kernel 4, stride 2)."""
+    """[..., 3, 64, 64] image -> [..., 32 * depth] embedding: 4 convs (kernel 4, stride 2,
+    ReLU) to a [8 * depth, 2, 2] map, flattened."""
 
     def __init__(self, depth: int = 32) -> None:
         super().__init__()
-        channels = [3, depth, 2 * depth, 4 * depth, 8 * depth]
-        self.net = glorot_(nn.Sequential(*[
-            (PatchGradConv2d if cout == channels[-1] else Conv2d)(cin, cout, 4, 2, relu=True)
-            for cin, cout in zip(channels[:-1], channels[1:])]))  # the last: 2x2 output
+        self.net = glorot_(nn.Sequential(
+            nn.Conv2d(3, depth, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(depth, 2 * depth, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(2 * depth, 4 * depth, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(4 * depth, 8 * depth, 4, stride=2), nn.ReLU()))
         self.embed_size = 32 * depth
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         batch = image.shape[:-3]
-        x = image.reshape(-1, *image.shape[-3:])
-        if self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
-            x = x.contiguous(memory_format=torch.channels_last)
-        return self.net(x).reshape(*batch, self.embed_size)
+        x = self.net(image.reshape(-1, *image.shape[-3:]))
+        return x.reshape(*batch, self.embed_size)
 
 
 class ConvDecoder(nn.Module):
-    """[..., feat] -> [..., 3, 64, 64] image mean (transposed convs, kernels 5, 5, 6, 6).
-
-    `first`, the transposed conv on the 1x1 input, runs as the matmul it is (oneDNN's
-    transposed conv took ~10x longer for the same FLOPs), with bias and ReLU, its output
-    columns ordered (5, 5, channels): a channels-last result without a layout pass (20 ms
-    of the defaults-preset bf16 step). `net` holds the rest.
-    """
+    """[..., feat] -> [..., 3, 64, 64] image mean: a linear layer to a [32 * depth, 1, 1]
+    map, then 4 transposed convs (kernels 5, 5, 6, 6, stride 2, ReLU between)."""
 
     def __init__(self, feat_size: int, depth: int = 32) -> None:
         super().__init__()
+        self.depth = depth
         self.linear = nn.Linear(feat_size, 32 * depth)
-        self.first = nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2)
         self.net = nn.Sequential(
-            TransposedConv2d(4 * depth, 2 * depth, 5, 2, relu=True),
-            TransposedConv2d(2 * depth, depth, 6, 2, relu=True),
-            TransposedConv2d(depth, 3, 6, 2))
+            nn.ConvTranspose2d(32 * depth, 4 * depth, 5, stride=2), nn.ReLU(),
+            nn.ConvTranspose2d(4 * depth, 2 * depth, 5, stride=2), nn.ReLU(),
+            nn.ConvTranspose2d(2 * depth, depth, 6, stride=2), nn.ReLU(),
+            nn.ConvTranspose2d(depth, 3, 6, stride=2))
         glorot_(self)
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
         batch = feat.shape[:-1]
-        x = self.linear(feat.reshape(-1, feat.shape[-1]))
-        weight = self.first.weight  # [in, out, 5, 5]
-        _, channels, height, width = weight.shape
-        columns = weight.to(x.dtype).permute(0, 2, 3, 1).reshape(weight.shape[0], -1)
-        bias = self.first.bias.repeat(height * width).to(x.dtype)  # columns: [in, 5 5 out]
-        x = torch.addmm(bias, x, columns).relu_()
-        x = x.view(-1, height, width, channels).permute(0, 3, 1, 2)  # channels-last memory
-        if not self.net[0].weight.is_contiguous(memory_format=torch.channels_last):
-            x = x.contiguous()
+        x = self.linear(feat.reshape(-1, feat.shape[-1])).reshape(-1, 32 * self.depth, 1, 1)
         return self.net(x).reshape(*batch, 3, 64, 64)
 
 

@@ -38,3 +38,14 @@ def test_squared_error_equals_mse_loss_sum(dtype, channels_last):
     torch.testing.assert_close(loss.double(), expected, rtol=1e-5, atol=0)
     torch.testing.assert_close(grad.double(), expected_grad,
                                rtol=1e-2 if dtype == torch.bfloat16 else 1e-6, atol=1e-2)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_squared_error_allows_a_second_backward(dtype):
+    pred = torch.randn(4, 3, 8, 8).to(dtype).requires_grad_()
+    target = torch.randn(4, 3, 8, 8)
+    loss = SquaredError.apply(pred, target)
+    first, = torch.autograd.grad(loss, pred, retain_graph=True)
+    second, = torch.autograd.grad(loss, pred)
+    torch.testing.assert_close(first, second, rtol=0, atol=0)
+    torch.testing.assert_close(first.float(), 2 * (pred.float() - target), rtol=1e-2, atol=1e-2)

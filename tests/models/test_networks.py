@@ -22,24 +22,12 @@ def test_channels_last_gives_same_result():
     torch.testing.assert_close(encoder(image), expected, rtol=1e-4, atol=1e-5)
 
 
-def test_decoder_first_layer_matmul_equals_transposed_conv():
-    torch.manual_seed(0)
-    decoder = ConvDecoder(20, 4)
-    feat = torch.randn(6, 20, requires_grad=True)
-    x = decoder.linear(feat)[:, :, None, None]
-    expected = decoder.net(decoder.first(x).relu())
-    torch.testing.assert_close(decoder(feat), expected)
-    grad = torch.autograd.grad(decoder(feat).square().sum(), decoder.first.weight)[0]
-    expected_grad = torch.autograd.grad(expected.square().sum(), decoder.first.weight)[0]
-    torch.testing.assert_close(grad, expected_grad)
-
-
 def test_decoder_channels_last_gives_same_result():
     torch.manual_seed(0)
     decoder = ConvDecoder(20, 4)
     feat = torch.randn(5, 20)
     expected = decoder(feat)
-    decoder.net.to(memory_format=torch.channels_last)
+    decoder.to(memory_format=torch.channels_last)
     torch.testing.assert_close(decoder(feat), expected, rtol=1e-4, atol=1e-5)
 
 
