@@ -25,6 +25,7 @@ test: install
 
 bench: install
 	$(PY) bench/bench.py
+	OMP_NUM_THREADS=1 $(PY) bench/bench_state.py
 
 # Table-1 protocol in miniature: debug preset, 2 variants x 2 seeds, then the report.
 smoke-sweep: install
@@ -42,4 +43,4 @@ tensorboard: install
 	$(PY) -m tensorboard.main --logdir runs --host localhost --port 6006
 
 clean:
-	rm -rf $(VENV) bench/results.json
+	rm -rf $(VENV) bench/results.json bench/results_state.json

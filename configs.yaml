@@ -13,7 +13,6 @@ defaults:
   precision: "32"           # 32 | bf16 (autocast for the networks; losses stay fp32)
   channels_last: true       # memory layout of the conv nets
   compile: false            # torch.compile the conv nets
-  kernels: auto             # conv kernels: torch (plain layers) | cpu_fast (models/kernels.py) | auto: cpu_fast on CPU
   keep_freed_memory: true   # glibc malloc keeps freed memory: no page faults per update
   # Environment
   action_repeat: 2
@@ -111,10 +110,12 @@ defaults:
   td3_policy_delay: 2
   # NODA-SAC / AE-SAC (Algorithms NODA-SAC, G, T2 of the paper's appendix). The simulator
   # also reads ode_dof (latent 2K), ode_field, ode_method, ode_rtol, ode_atol, ode_tau,
-  # ode_hidden, ode_layers, ode_act, ode_init; the variant blocks set the solver keys.
+  # ode_layers, ode_act, ode_init; the variant blocks set the solver keys.
   sim_transition: ode       # ode: NODA | mlp: AE (u' = MLP([u, a]))
   sim_hidden: 128           # encoder / decoder / reward width (authors' simulator_hidden_dim)
-  sim_layers: 2             # encoder / decoder hidden layers
+  sim_layers: 3             # encoder / decoder hidden layers (authors: 1 + 2 residual)
+  sim_ode_hidden: 128       # the field's width (authors: = simulator_hidden_dim); the state
+                            # side's ode_hidden, so that ode_hidden stays the pixel side's
   sim_mu: 0.5               # T2: mu (recon + pred) + (1 - mu) reward (paper: 0.5 / 0.5)
   sim_lr: 0.001             # Adam (authors' simulator_lr; the paper's Ant study)
   sim_weight_decay: 0.0     # paper: none given; authors' NODA.py: 1e-5 (an option)
@@ -187,6 +188,7 @@ debug:
   mf_eval_every: 200
   mf_eval_episodes: 1
   sim_hidden: 16
+  sim_ode_hidden: 16
   sim_every: 50
   sim_rollout: 2
   sim_buffer_size: 1000

@@ -15,7 +15,6 @@ from typing import Any, Iterable, Sequence
 from ruamel.yaml import YAML
 
 from dreamer.checkpoint import atomic_write
-from models.kernels import KERNELS
 from models.ode import FIELD_INITS, INITIAL_STATES, METHODS, SMOOTH_ACTIVATIONS
 
 CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "configs.yaml"
@@ -34,7 +33,6 @@ CHOICES = {
     "ode_init": FIELD_INITS,
     "ode_initial": INITIAL_STATES,
     "eval_action": ("sample_mode", "tanh_mean"),
-    "kernels": KERNELS,
     "objective": ("dreamer", "bird"),
     "sim_transition": ("ode", "mlp"),
 }
@@ -48,7 +46,7 @@ POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",
             "eval_mode_samples", "mf_hidden", "mf_layers", "mf_lr", "mf_batch_size",
             "model_batch_size", "mf_replay_size", "mf_update_every", "mf_max_ep_len",
             "mf_eval_every", "mf_eval_episodes", "mf_threads", "sac_alpha", "td3_policy_delay",
-            "sim_hidden", "sim_layers", "sim_lr", "sim_every",
+            "sim_hidden", "sim_layers", "sim_ode_hidden", "sim_lr", "sim_every",
             "sim_buffer_size")
 NON_NEGATIVE = ("seed", "prefill", "train_steps", "pretrain", "expl_noise", "video_every",
                 "free_nats", "kl_scale", "min_std", "actor_min_std", "ode_dof",

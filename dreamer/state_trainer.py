@@ -72,7 +72,8 @@ class StateTrainer:
             from models.noda import make_simulator
             with torch.random.fork_rng(devices=[]):  # the agent's random stream is SAC's
                 torch.manual_seed(config.seed + 1)
-                self.simulator = make_simulator(config, obs_dim, action_dim).to(self.device)
+                sim_config = configuration.Config({**config, "ode_hidden": config.sim_ode_hidden})
+                self.simulator = make_simulator(sim_config, obs_dim, action_dim).to(self.device)
             self.sim_opt = torch.optim.Adam(self.simulator.parameters(), lr=config.sim_lr,
                                             weight_decay=config.sim_weight_decay)
             self.imagined = TransitionReplay(obs_dim, action_dim, config.sim_buffer_size,

@@ -1,0 +1,157 @@
+"""`make bench` (state side): env steps per second of `sac`, `noda_sac` and SB3's SAC on Hopper.
+
+The paper's settings (spinning up's: 256 x 256, lr 1e-3, alpha 0.2 fixed, batch 100 for
+SAC and 256 for NODA-SAC, 50 updates every 50 env steps; NODA: dopri5 at rtol = atol =
+1e-7 over tau = 0.1). Each contender first fills its replay with `--warmup` random env
+steps (untimed), then trains `--steps` env steps per round (policy actions, updates,
+model training and imagined rollouts included; evaluation excluded), rounds interleaved
+(sac, noda_sac, sb3, sac, ...) on one thread each, in this one process. Ratios are medians
+of per-round ratios (absolute rates on a shared machine drift). Also reports the NODA
+cell's function evaluations per ODE call (training forward and imagined steps) and, on
+the trained model, per call at a few tolerances (NFE - 2 = 6 x accepted dopri5 steps,
+plus rejected ones).
+
+    python bench/bench_state.py [--steps 2500] [--warmup 2000] [--rounds 2]
+                                [--out bench/results_state.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from dreamer import config as configuration  # noqa: E402
+from dreamer.checkpoint import atomic_write  # noqa: E402
+
+TASK, GYM_ID = "gym_hopper", "Hopper-v5"
+
+
+class Ours:
+    """A StateTrainer driven as its loop does, without evaluation and logging."""
+
+    def __init__(self, variant: str, warmup: int, root: pathlib.Path) -> None:
+        from dreamer.state_trainer import StateTrainer
+        config = configuration.compose(["defaults"], variant, {
+            "task": TASK, "mf_start_steps": warmup, "mf_update_after": warmup,
+            "checkpoint_every": 10**9, "device": "cpu"})
+        self.name, self.config = variant, config
+        self.trainer = StateTrainer(config, root / variant)
+        self.advance(warmup)
+
+    def advance(self, n: int) -> None:
+        trainer, config = self.trainer, self.config
+        target = trainer.step + n
+        while trainer.step < target:
+            trainer.env_step()
+            if trainer.step >= config.mf_update_after and trainer.step % config.mf_update_every == 0:
+                trainer.update_phase(config.mf_update_every)
+            if len(trainer._pending) > 2000:  # the metrics the loop would log
+                trainer._pending = []
+
+
+class SB3:
+    """Stable-Baselines3's SAC at the same settings (ent_coef 0.2 fixed, train_freq 50,
+    50 gradient steps, batch 100, 256 x 256, lr 1e-3, tau 0.005)."""
+
+    def __init__(self, warmup: int, seed: int = 0) -> None:
+        import gymnasium
+        from stable_baselines3 import SAC
+        self.name = "sb3_sac"
+        env = gymnasium.make(GYM_ID)
+        self.model = SAC("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000,
+                         learning_starts=warmup, batch_size=100, tau=0.005, gamma=0.99,
+                         train_freq=(50, "step"), gradient_steps=50, ent_coef=0.2,
+                         policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu",
+                         verbose=0)
+        self.model.learn(warmup)
+
+    def advance(self, n: int) -> None:
+        self.model.learn(n, reset_num_timesteps=False)
+
+
+def nfe_profile(trainer: Any) -> dict[str, Any]:
+    """NFE per ODE call of the trained NODA cell on a replay batch, per tolerance."""
+    cell = trainer.simulator.transition
+    batch = trainer.replay.sample(256)
+    out = {}
+    saved = dict(cell.solver)
+    with torch.no_grad():
+        u = trainer.simulator.encoder(trainer.simulator.normalize(batch["obs"]))
+        for tol in (1e-3, 1e-5, 1e-7, 1e-9):
+            cell.solver.update(rtol=tol, atol=tol)
+            cell.stats()
+            start = time.perf_counter()
+            cell(batch["action"], u)
+            ms = 1000 * (time.perf_counter() - start)
+            out[f"{tol:.0e}"] = {"nfe": cell.stats()["ode_nfe"], "ms": round(ms, 2)}
+    cell.solver.clear()
+    cell.solver.update(saved)
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2500, help="timed env steps per round")
+    parser.add_argument("--warmup", type=int, default=2000, help="random env steps first")
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--no-sb3", action="store_true", help="ours only")
+    parser.add_argument("--out", default=str(ROOT / "bench" / "results_state.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        contenders: list[Any] = [Ours("sac", args.warmup, pathlib.Path(tmp)),
+                                 Ours("noda_sac", args.warmup, pathlib.Path(tmp))]
+        if not args.no_sb3:
+            contenders.append(SB3(args.warmup))
+        rates: dict[str, list[float]] = {c.name: [] for c in contenders}
+        for r in range(args.rounds):
+            for contender in contenders:
+                start = time.perf_counter()
+                contender.advance(args.steps)
+                rates[contender.name].append(args.steps / (time.perf_counter() - start))
+            print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rates.items()),
+                  flush=True)
+        noda = contenders[1].trainer
+        cell = noda.simulator.transition
+        batch = noda.replay.sample(noda.batch_size)
+        _, metrics = noda.simulator.loss(batch["obs"], batch["action"], batch["reward"],
+                                         batch["next_obs"])
+        profile = {"train_forward_nfe": float(metrics["ode_nfe"]), "per_tolerance": nfe_profile(noda)}
+        cell.stats()
+        noda.imagine()
+        profile["imagine_nfe"] = float(noda._pending[-1].get("imagine_nfe", float("nan")))
+    ratio = lambda a, b: statistics.median(x / y for x, y in zip(rates[a], rates[b]))  # noqa: E731
+    result: dict[str, Any] = {
+        "task": TASK, "machine": platform.processor() or platform.machine(),
+        "torch": torch.__version__, "threads": torch.get_num_threads(),
+        "steps_per_round": args.steps, "warmup": args.warmup, "rounds": args.rounds,
+        "env_steps_per_s": {k: round(statistics.median(v), 1) for k, v in rates.items()},
+        "noda_sac_time_per_step_over_sac": round(ratio("sac", "noda_sac"), 2), "nfe": profile}
+    if not args.no_sb3:
+        result["sac_over_sb3"] = round(ratio("sac", "sb3_sac"), 2)
+    print(json.dumps(result, indent=1))
+    print(f"\n| contender | env steps/s ({TASK}, median of {args.rounds}) |\n|---|---|")
+    for name, value in result["env_steps_per_s"].items():
+        print(f"| {name} | {value} |")
+    if "sac_over_sb3" in result:
+        print(f"sac / sb3_sac rate: {result['sac_over_sb3']}x (goal >= 2)")
+    print(f"noda_sac time per env step / sac's: {result['noda_sac_time_per_step_over_sac']}x "
+          f"(goal <= 2)")
+    atomic_write(pathlib.Path(args.out), json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
