@@ -13,6 +13,7 @@ defaults:
   precision: "32"           # 32 | bf16 (autocast for the networks; losses stay fp32)
   channels_last: true       # memory layout of the conv nets
   compile: false            # torch.compile the conv nets
+  kernels: auto             # conv kernels: torch (plain layers) | cpu_fast (models/kernels.py) | auto: cpu_fast on CPU
   keep_freed_memory: true   # glibc malloc keeps freed memory: no page faults per update
   # Environment
   action_repeat: 2

@@ -15,6 +15,7 @@ from typing import Any, Iterable, Sequence
 from ruamel.yaml import YAML
 
 from dreamer.checkpoint import atomic_write
+from models.kernels import KERNELS
 from models.ode import FIELD_INITS, INITIAL_STATES, METHODS, SMOOTH_ACTIVATIONS
 
 CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "configs.yaml"
@@ -33,6 +34,7 @@ CHOICES = {
     "ode_init": FIELD_INITS,
     "ode_initial": INITIAL_STATES,
     "eval_action": ("sample_mode", "tanh_mean"),
+    "kernels": KERNELS,
     "objective": ("dreamer", "bird"),
     "sim_transition": ("ode", "mlp"),
 }
