@@ -6,6 +6,10 @@ Reads every run folder below the root (one with `config.yaml` and `metrics.jsonl
 each run's evaluation at `--step` (the last one at or before it, within one `eval_every`),
 and writes `table.md`, `table.csv` and `curves.png` to `--out`. std is over seeds (ddof 0).
 The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers.
+Runs of the state variants on gym_* tasks (the paper's model-free half) get a second table
+in `table.md` in the paper's layout (TD3, SAC, AE-SAC, NODA-SAC x InvertedPendulum,
+HalfCheetah, Hopper, Ant, then any other gym task), each cell beside the paper's value
+(`dreamer/data/paper_table1_mf.csv`), which also marks the curves.
 """
 from __future__ import annotations
 
@@ -23,8 +27,12 @@ from dreamer import config as configuration
 from dreamer.logger import read_metrics
 
 PAPER = pathlib.Path(__file__).resolve().parent / "data" / "paper_table1.csv"
+PAPER_MF = PAPER.with_name("paper_table1_mf.csv")
 VARIANT_NAMES = {"gru": "Dreamer", "ode": "NODA-Dreamer", "ode_hamiltonian": "NODA-Hamiltonian",
                  "bird": "BIRD", "ode_bird": "NODA-BIRD"}
+MF_NAMES = {"td3": "TD3", "sac": "SAC", "ae_sac": "AE-SAC", "noda_sac": "NODA-SAC"}
+MF_TASKS = {"gym_inverted_pendulum": "InvertedPendulum", "gym_half_cheetah": "HalfCheetah",
+            "gym_hopper": "Hopper", "gym_ant": "Ant", "gym_pendulum": "Pendulum"}
 
 
 @dataclass
@@ -50,8 +58,10 @@ def load_runs(root: pathlib.Path) -> list[RunCurve]:
         config = configuration.load(path)
         rows = [r for r in read_metrics(path.parent / "metrics.jsonl") if "eval_return" in r]
         rows.sort(key=lambda r: r["step"])
+        every = (config.get("mf_eval_every", config["eval_every"])
+                 if config["variant"] in configuration.STATE_VARIANTS else config["eval_every"])
         runs.append(RunCurve(config["task"], config["variant"], config["seed"],
-                             config["eval_every"], np.array([r["step"] for r in rows]),
+                             every, np.array([r["step"] for r in rows]),
                              np.array([r["eval_return"] for r in rows], dtype=float)))
     return runs
 
@@ -73,23 +83,52 @@ def summarise(runs: list[RunCurve], step: int) -> tuple[dict, list[str]]:
     return table, left_out
 
 
-def paper_values() -> dict[tuple[str, str], tuple[float, float]]:
-    with open(PAPER) as f:
+def paper_values(path: pathlib.Path = PAPER) -> dict[tuple[str, str], tuple[float, float]]:
+    with open(path) as f:
         return {(r["task"], r["variant"]): (float(r["mean"]), float(r["std"]))
                 for r in csv.DictReader(f)}
 
 
+def mf_table(table: dict, step: int) -> str:
+    """The model-free half in the paper's layout: variants x tasks, ours beside the paper's."""
+    paper = paper_values(PAPER_MF)
+    tasks = sorted(table, key=lambda t: list(MF_TASKS).index(t) if t in MF_TASKS else 99)
+    variants = [v for v in MF_NAMES if any(v in table[t] for t in tasks)]
+    variants += sorted({v for t in tasks for v in table[t]} - set(variants))
+    lines = [f"Model-free (state) tasks: eval return at {step} env steps, mean ± std over "
+             f"seeds (n = seeds); [paper, 200k, 4 seeds]", "",
+             "| variant | " + " | ".join(MF_TASKS.get(t, t) for t in tasks) + " |",
+             "|---" * (len(tasks) + 1) + "|"]
+    for variant in variants:
+        cells = []
+        for task in tasks:
+            ref = paper.get((task, variant))
+            ref_text = f" [{ref[0]:.1f} ± {ref[1]:.1f}]" if ref else ""
+            if variant not in table[task]:
+                cells.append("–" + ref_text)
+                continue
+            mean, std, n = table[task][variant]
+            cell = f"{mean:.1f} ± {std:.1f} (n={n})"
+            best = max(m for m, _, _ in table[task].values())
+            cells.append((f"**{cell}**" if mean == best else cell) + ref_text)
+        lines.append(f"| {MF_NAMES.get(variant, variant)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
     """table.csv (one row per task and variant) and table.md (variants x tasks, best bold)."""
-    tasks = sorted(table)
+    everything, table = table, {t: v for t, v in table.items() if t not in MF_TASKS}
+    state = {t: v for t, v in everything.items() if t in MF_TASKS}
+    tasks = sorted(everything)
     variants = sorted({v for by_variant in table.values() for v in by_variant},
                       key=lambda v: list(VARIANT_NAMES).index(v) if v in VARIANT_NAMES else 99)
     with open(out / "table.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["task", "variant", "step", "mean", "std", "seeds"])
         for task in tasks:
-            for variant, (mean, std, n) in table[task].items():
+            for variant, (mean, std, n) in everything[task].items():
                 writer.writerow([task, variant, step, f"{mean:.1f}", f"{std:.1f}", n])
+    tasks = sorted(table)
     lines = [f"Eval return at {step} env steps, mean ± std over seeds (n = seeds)", "",
              "| variant | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
     for variant in variants:
@@ -103,7 +142,9 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
             best = max(m for m, _, _ in table[task].values())
             cells.append(f"**{cell}**" if mean == best else cell)
         lines.append(f"| {VARIANT_NAMES.get(variant, variant)} | " + " | ".join(cells) + " |")
-    text = "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n" if tasks else ""
+    if state:
+        text += ("\n" if text else "") + mf_table(state, step)
     (out / "table.md").write_text(text)
     return text
 
@@ -115,7 +156,7 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
     import matplotlib.pyplot as plt
 
     tasks = sorted({r.task for r in runs})
-    paper = paper_values()
+    paper = {**paper_values(), **paper_values(PAPER_MF)}
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.5), squeeze=False)
     for axis, task in zip(axes[0], tasks):
         by_variant: dict[str, list[RunCurve]] = defaultdict(list)
@@ -128,7 +169,8 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
             stats = [[c.returns[c.steps == s][0] for c in curves if s in c.steps] for s in steps]
             mean = np.array([np.mean(v) for v in stats])
             std = np.array([np.std(v) for v in stats])
-            axis.plot(steps, mean, color=color, label=f"{VARIANT_NAMES.get(variant, variant)} "
+            name = VARIANT_NAMES.get(variant, MF_NAMES.get(variant, variant))
+            axis.plot(steps, mean, color=color, label=f"{name} "
                                                       f"({len(curves)} seeds)")
             axis.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2)
             if (task, variant) in paper:

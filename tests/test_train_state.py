@@ -93,3 +93,21 @@ def test_help_lists_the_state_tasks_and_variants():
     for name in ("gym_hopper", "gym_inverted_pendulum", "gym_half_cheetah", "gym_ant",
                  "gym_pendulum", "dmc_walker_walk", "noda_sac", "ae_sac", "td3"):
         assert name in run.stdout, name
+
+
+def test_sweep_and_report_of_state_runs(tmp_path):
+    from dreamer import report, sweep
+    root = tmp_path / "runs"
+    assert sweep.main(["--tasks", "gym_inverted_pendulum", "--variants", "sac", "noda_sac",
+                       "--seeds", "0", "--steps", "200", "--configs", "defaults", "debug",
+                       "--root", str(root), "--jobs", "1"]) == 0
+    assert (root / "gym_inverted_pendulum" / "noda_sac" / "s0" / "done.json").exists()
+    assert report.main([str(root), "--out", str(tmp_path / "out")]) == 0
+    markdown = (tmp_path / "out" / "table.md").read_text()
+    assert "Model-free (state) tasks: eval return at 200 env steps" in markdown
+    assert "| variant | InvertedPendulum |" in markdown
+    assert "| NODA-SAC |" in markdown and "[1000.0 ± 0.0]" in markdown
+    assert "gym_inverted_pendulum,sac,200," in (tmp_path / "out" / "table.csv").read_text()
+    assert (tmp_path / "out" / "curves.png").exists()
+    runs = report.load_runs(root)
+    assert {r.eval_every for r in runs} == {200}  # the state runs' mf_eval_every
