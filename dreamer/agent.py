@@ -33,7 +33,7 @@ def resolve_device(name: str) -> torch.device:
 
 
 def make_adam(params: list[nn.Parameter], lr: float, eps: float) -> torch.optim.Adam:
-    """Adam with the fused kernel (CPU and CUDA): ~4x faster steps than the per-tensor loop."""
+    """Adam with the fused kernel (CPU and CUDA): one kernel for all tensors, not a loop."""
     return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
 
 
@@ -122,8 +122,7 @@ class Dreamer(nn.Module):
             state = (rssm.initial(image.shape[0], self.device),
                      torch.zeros(image.shape[0], self.action_dim, device=self.device))
         latent, action = state
-        # fp32 even with precision bf16: at a few frames per call bf16 only adds per-op
-        # cost (CPU, one frame: 2.4 -> 1.4 ms per act in fp32).
+        # fp32 even with precision bf16: at a few frames per call bf16 only adds per-op cost.
         embed = self.world_model.encoder(preprocess(image))
         latent = rssm.obs_step(latent, action, embed)
         dist = self.behavior.actor(RSSM.feat(latent))

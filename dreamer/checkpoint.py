@@ -12,17 +12,19 @@ from typing import Any
 import numpy as np
 import torch
 
+from dreamer.crashpoints import crashpoint
+
 
 class WriteError(OSError):
     """A file of the run could not be written (full disk, read-only folder, ...); the
     file it would have replaced is intact."""
 
 
-def atomic_write(path: pathlib.Path, data: bytes | str) -> None:
+def atomic_write(path: pathlib.Path, data: bytes | str, phase: str = "file_write") -> None:
     """Write a whole file via a temporary file and a rename: readers never see half of it.
 
     On failure the temporary file is removed and `WriteError` names the path; a previous
-    version of the file is left as it was.
+    version of the file is left as it was. `phase` names the write for `crashpoint`.
     """
     tmp = path.with_name(path.name + ".tmp")
     try:
@@ -30,6 +32,7 @@ def atomic_write(path: pathlib.Path, data: bytes | str) -> None:
             tmp.write_text(data)
         else:
             tmp.write_bytes(data)
+        crashpoint(phase)
         tmp.replace(path)
     except OSError as error:
         try:
@@ -44,7 +47,7 @@ def save(path: pathlib.Path, state: dict[str, Any]) -> None:
     """Write `state` to `path` atomically: a crash leaves the previous checkpoint intact."""
     with io.BytesIO() as buffer:
         torch.save(state, buffer)
-        atomic_write(path, buffer.getvalue())
+        atomic_write(path, buffer.getvalue(), phase="checkpoint_write")
 
 
 def load(path: pathlib.Path) -> dict[str, Any] | None:

@@ -3,7 +3,7 @@
 glibc hands every freed block above its mmap threshold (32 MB at most) back to the OS, and
 the next allocation of that size page-faults it back in, zero-filled. At DreamerV1 sizes
 most activations and gradients are such blocks, allocated and freed at every update.
-Measured (defaults preset, bf16, CPU): update 2.9 -> 2.2 s; peak memory 2.15 -> 2.37 GB.
+What it gains and costs is in the README's performance table (`make bench`).
 """
 from __future__ import annotations
 

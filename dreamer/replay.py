@@ -28,7 +28,7 @@ def save_episode(directory: pathlib.Path, index: int, episode: dict[str, np.ndar
     path = directory / f"{index:06d}-{episode_length(episode):04d}-{uuid.uuid4().hex[:8]}.npz"
     with io.BytesIO() as buffer:
         np.savez_compressed(buffer, **episode)
-        atomic_write(path, buffer.getvalue())
+        atomic_write(path, buffer.getvalue(), phase="replay_write")
     return path
 
 

@@ -18,6 +18,7 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import Dreamer, resolve_device
+from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
 from dreamer.logger import Logger
 from dreamer.replay import Replay
@@ -121,6 +122,7 @@ class Trainer:
         episode = run_episode(self.env, policy)
         steps = (len(episode["reward"]) - 1) * self.config.action_repeat
         self._returns["collect_fps"] = steps / max(time.time() - start, 1e-9)
+        crashpoint("collect")
         self.replay.add(episode)
         self.step += steps
         self._returns["train_return"] = float(episode["reward"].sum())
@@ -135,6 +137,7 @@ class Trainer:
         while self.counters["updates"] < updates_due(self.config, self.step):
             metrics.append(self.agent.update(self.sample_batch()))
             self.counters["updates"] += 1
+            crashpoint("update")
             if self.agent.nonfinite_updates >= self.config.max_nonfinite:
                 raise NonFiniteError(
                     f"{self.agent.nonfinite_updates} consecutive updates had non-finite "
@@ -169,8 +172,10 @@ class Trainer:
         return {k: torch.from_numpy(v).to(self.device, non_blocking=True) for k, v in batch.items()}
 
     def evaluate(self) -> None:
-        episodes = [run_episode(self.eval_env, self.agent_policy(explore=False))
-                    for _ in range(self.config.eval_episodes)]
+        episodes = []
+        for _ in range(self.config.eval_episodes):
+            episodes.append(run_episode(self.eval_env, self.agent_policy(explore=False)))
+            crashpoint("eval")
         returns = [float(e["reward"].sum()) for e in episodes]
         metrics = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
                    "eval_length": float(len(episodes[0]["reward"]) - 1)}

@@ -35,6 +35,7 @@ from dreamer.replay import load_episode, sample_chunks, save_episode
 from dreamer.trainer import run_episode
 from dreamer.world_model import WorldModel, preprocess
 from envs import make_env
+from models.kernels import use_kernels
 from models.rssm import gaussian_kl
 
 HORIZONS = (1, 5, 15, 45)
@@ -115,6 +116,8 @@ def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = WorldModel(config, action_dim).to(device)
+    for net in (model.encoder, model.decoder):
+        use_kernels(net, config.kernels, device)  # as the agent does
     for part in parts:  # e.g. "rssm.cell", "encoder"
         model.get_submodule(part).load_state_dict(init.get_submodule(part).state_dict())
     optimizer = make_adam(list(model.parameters()), config.model_lr, config.adam_eps)

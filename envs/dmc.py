@@ -64,7 +64,7 @@ class DMCEnv:
         self.action_dim = int(spec.shape[0])
 
     def _obs(self) -> dict[str, np.ndarray]:
-        try:  # physics.render() builds a Camera per frame: ~1.7 ms, 40% of a fast frame
+        try:  # physics.render() builds a Camera per frame: a large share of a fast frame
             if self._renderer is None:
                 from dm_control.mujoco import Camera
                 self._renderer = Camera(self._env.physics, self._size, self._size,

@@ -11,16 +11,16 @@ why (found by profiling the world-model update on a CPU with AMX, bf16, channels
 - conv + ReLU: in bf16 on CPU one oneDNN kernel with ReLU as a post-op (the
   `mkldnn::_convolution_pointwise` ops Inductor emits) instead of the conv and a second
   pass over its output; the backward takes the ReLU mask over flat views of channels-last
-  memory (the 4-D op is up to 2x slower there).
+  memory (the 4-D op is slower there).
 - transposed convs: the bias gradient as a plain sum (asked for it, oneDNN's backward ran
-  the weight gradient 2-3x slower); for a few channels (the decoder's RGB output) rows of
-  64 pixels are summed first (the 3-wide reduction is 3x slower).
+  the weight gradient several times slower); for a few channels (the decoder's RGB
+  output) rows of 64 pixels are summed first (a reduction a few values wide is slow).
 - convs with at most 4 output positions (the encoder's last, 6x6 -> 2x2): the weight
-  gradient as one matmul over the patches (oneDNN's backward-weights kernel for it ran
-  3-4x slower).
+  gradient as one matmul over the patches (oneDNN's backward-weights kernel is slow for
+  so few positions).
 - a transposed conv of a 1x1 input (the decoder's first): the matmul it is, with bias and
   ReLU, its output columns in (k, k, channels) order, so the result is channels-last
-  without a layout pass (oneDNN's transposed conv took ~10x longer for the same FLOPs).
+  without a layout pass (oneDNN's transposed conv is far slower for the same FLOPs).
 
 The functions run in the autocast dtype when autocast is on (autocast does not reach into
 custom autograd functions); the parameters keep their fp32 gradients. `FlopCounterMode`
@@ -56,8 +56,7 @@ if FUSED:
 def conv_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, stride: int,
              transposed: bool, relu: bool) -> torch.Tensor:
     """relu(conv(x)) (or conv(x)), no padding; one oneDNN kernel for bf16 on CPU (in fp32 the
-    fused kernel gained nothing, and for the decoder's 128 -> 64 transposed conv it was
-    slower). Under torch.compile the plain ops: Inductor fuses them itself."""
+    fused kernel gained nothing, and for a transposed conv it was slower). Under torch.compile the plain ops: Inductor fuses them itself."""
     cpu_bf16 = x.device.type == "cpu" and x.dtype == torch.bfloat16
     if relu and cpu_bf16 and FUSED and not torch.compiler.is_compiling():
         padding = [[0, 0], [0, 0]] if transposed else [[0, 0]]  # (output_)padding

@@ -183,9 +183,8 @@ class ODECell(DeterministicCell):
     Without the adjoint, the one-step fixed-grid methods (rk4, euler, midpoint, heun2/3) run
     torchdiffeq's step of the method over the grid, the loop `odeint` runs for them, without
     its per-call work (input normalisation, time checks, the solution buffer and its
-    backward): ~0.25 ms of forward and backward per call at 16 rows, and the RSSM calls the
-    cell once per step (47 times per cpu-preset update). The result is odeint's to the bit
-    (test).
+    backward), which at the RSSM's small batches is a large share of each call. The
+    result is odeint's to the bit (test).
     """
 
     def __init__(self, field: nn.Module, size: int, tau: float = 1.0, method: str = "rk4",

@@ -114,8 +114,8 @@ class RSSM(nn.Module):
         larger calls).
 
         The filter runs in fp32 even under bf16 autocast: each step has only B rows, too few
-        for bf16 to pay (on CPU a small bf16 matmul costs ~5x its fp32 one: 21 vs 4 us at
-        16 x 100 x 100; the update at the cpu and defaults presets got ~10% faster).
+        for bf16 to pay (on CPU a small bf16 matmul costs several times its fp32 one: oneDNN's
+        fixed cost per call).
         """
         state = self.initial(embed.shape[0], embed.device) if state is None else state
         posts = []

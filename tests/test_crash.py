@@ -1,10 +1,14 @@
-"""kill -9 at random moments, then rerun the same command: the run completes, intact."""
+"""kill -9 at every phase of a run, then rerun the same command: the run completes, intact.
+
+The kills land where the program says (`dreamer/crashpoints.py`: NODA_CRASH_AT=PHASE:N), not
+where a clock says, so every phase is hit on any machine and a failure reproduces.
+"""
 import json
+import os
 import pathlib
-import random
+import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import torch
@@ -12,46 +16,27 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
-
-def _episodes(logdir: pathlib.Path) -> int:
-    return len(list((logdir / "replay").glob("*.npz")))
-
-
-def _kill_after_episode(command: list[str], logdir: pathlib.Path, delay: float) -> bool:
-    """Start the run; SIGKILL it `delay` s after it saved one more replay episode.
-
-    Kill points are tied to the run's progress, not to wall time, so the kills land
-    mid-run (in the updates, evaluation, checkpoint or next collection that follow an
-    episode) on fast and slow machines alike, and every round moves the run forward.
-    Returns whether it was killed (False: the run finished first).
-    """
-    start = _episodes(logdir)
-    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
-    while process.poll() is None and _episodes(logdir) == start:
-        time.sleep(0.02)
-    time.sleep(delay)
-    killed = process.poll() is None
-    if killed:
-        process.kill()
-    process.wait()
-    return killed
+# In this order over one debug run (episodes of 200 env steps, checkpoints every 200): a kill
+# in the updates, in a checkpoint write (after its temporary file, before the rename), in an
+# episode write, in an evaluation, and between collecting an episode and storing it.
+KILLS = ("update:3", "checkpoint_write:1", "replay_write:1", "eval:1", "collect:1")
 
 
-def test_sigkill_at_random_points_then_resume(tmp_path):
+def test_sigkill_at_every_phase_then_resume(tmp_path):
     logdir = tmp_path / "run"
     command = [sys.executable, str(ROOT / "train.py"), "--configs", "defaults", "debug",
                "--steps", "1000", "--logdir", str(logdir)]
-    rng = random.Random(0)
-    kills = sum(_kill_after_episode(command, logdir, rng.uniform(0.0, 1.5)) for _ in range(5))
-    assert kills >= 3
+    for kill in KILLS:
+        killed = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600,
+                                env={**os.environ, "NODA_CRASH_AT": kill})
+        assert killed.returncode == -signal.SIGKILL, (kill, killed.stderr)  # the phase was hit
     final = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert final.returncode == 0, final.stderr
 
     saved = torch.load(logdir / "checkpoint.pt", weights_only=True)
     assert saved["step"] == 1000
     episodes = sorted((logdir / "replay").glob("*.npz"))
-    assert len(episodes) == 5  # 200 env steps each: none lost, no extra
+    assert len(episodes) == 5  # 200 env steps each: none lost, none twice
     assert not list((logdir / "replay").glob("*.tmp"))
     for path in episodes:
         with np.load(path) as data:

@@ -66,7 +66,8 @@ def test_evaluation_action_follows_eval_action(make_config):
     assert dist.std.min() > 4.0
 
 
-def test_act_runs_in_fp32_with_precision_bf16(make_config):
+def test_act_is_the_same_policy_for_both_training_precisions(make_config):
+    """Acting never autocasts: with precision bf16 the policy acts in fp32, exactly as in fp32."""
     image = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
     actions = []
     for precision in ("32", "bf16"):
@@ -103,3 +104,41 @@ def test_open_loop_prediction_and_video_shapes(make_config, batch_for):
     assert video.dtype == torch.uint8
     truth = batch["image"][0].numpy()
     assert (video[:, :, :64, :64].numpy() - truth.astype(int)).__abs__().max() <= 1
+
+
+def test_update_gives_the_value_net_only_its_own_loss_gradient(make_config, batch_for):
+    """The actor's loss reaches the value net (through the bootstrap); update() must not add
+    it to the value net's gradient, nor the value loss to the actor's."""
+    config = make_config()
+    torch.manual_seed(0)
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    batch = batch_for(config)
+    reference = copy.deepcopy(agent)
+    torch.manual_seed(1)
+    metrics = agent.update(batch)
+    assert metrics["value_grad_norm"] < config.grad_clip and metrics["actor_grad_norm"] < config.grad_clip
+    torch.manual_seed(1)  # the same random numbers as the update drew
+    _, post, _ = reference.world_model.loss(batch)
+    actor_loss, value_loss, _ = reference.behavior.losses(
+        post.detach(), reference.world_model.rssm, reference.world_model.reward)
+    expected_value = torch.autograd.grad(value_loss, reference.value_params, retain_graph=True)
+    expected_actor = torch.autograd.grad(actor_loss, reference.actor_params)
+    # the gradients update() left in .grad (Adam changed the weights, not the gradients)
+    for param, expected in zip(agent.value_params, expected_value):
+        torch.testing.assert_close(param.grad, expected, rtol=1e-5, atol=1e-7)
+    for param, expected in zip(agent.actor_params, expected_actor):
+        torch.testing.assert_close(param.grad, expected, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "dreamer_window"])
+def test_model_loss_goes_down_on_a_fixed_batch(variant, make_config, batch_for):
+    """A small, real learning signal for every variant: 40 updates on one batch whose frames
+    are one fixed image (learnable; random pixels would leave nothing to learn), at a model
+    learning rate high enough to show it in 40 steps."""
+    config = make_config(variant, model_lr=5e-3)
+    torch.manual_seed(0)
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    batch = batch_for(config)
+    batch["image"][:] = batch["image"][0, 0]
+    losses = [float(agent.update(batch)["image_loss"]) for _ in range(40)]
+    assert sum(losses[-5:]) / 5 < 0.9 * sum(losses[:5]) / 5, losses

@@ -33,7 +33,7 @@ def test_imagine_ahead_shapes(make_config):
     assert log_probs.shape == (config.horizon, 6)
 
 
-def test_actor_gets_gradient_through_dynamics_and_value_only_from_its_loss(make_config, batch_for):
+def test_actor_and_value_losses_reach_their_networks(make_config, batch_for):
     config = make_config()
     agent = Dreamer(config, 2, torch.device("cpu"))
     _, post, _ = agent.world_model.loss(batch_for(config))

@@ -1,3 +1,9 @@
+"""keep_freed_memory: large blocks come from the heap and stay there when freed.
+
+Read from glibc's own accounting (mallinfo2), not from page faults: the counts hold for any
+page size and with or without transparent huge pages.
+"""
+import ctypes
 import pathlib
 import subprocess
 import sys
@@ -6,34 +12,46 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
-# Page faults over three training steps of a small conv net (activations > 32 MB) after
-# three warm-up steps.
 SCRIPT = """
-import resource, sys, torch
+import ctypes, sys, torch
 from dreamer.memory import keep_freed_memory
+
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
+        "fordblks", "keepcost")]
+
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = MallInfo2
 if sys.argv[1] == "keep":
     assert keep_freed_memory()
-torch.manual_seed(0)
-net = torch.nn.Sequential(torch.nn.Conv2d(3, 32, 4, 2), torch.nn.ReLU(),
-                          torch.nn.Conv2d(32, 64, 4, 2), torch.nn.ReLU())
-image = torch.rand(400, 3, 64, 64)
-faults = []
-for _ in range(6):
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    net(image).square().mean().backward()
-    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
-print(sum(faults[3:]))
+block = torch.empty(64 * 2 ** 20, dtype=torch.uint8).fill_(1)  # 64 MiB, above any mmap threshold
+mapped = libc.mallinfo2().hblkhd  # bytes in mmapped blocks
+del block
+free_in_heap = libc.mallinfo2().fordblks  # freed bytes the heap kept
+print(mapped, free_in_heap)
 """
 
 
-def faults(mode: str) -> int:
+def malloc_counts(mode: str) -> tuple[int, int]:
     out = subprocess.run([sys.executable, "-c", SCRIPT, mode], capture_output=True, text=True,
                          check=True, cwd=ROOT)
-    return int(out.stdout.split()[-1])
+    mapped, free = out.stdout.split()[-2:]
+    return int(mapped), int(free)
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc policy")
-def test_keep_freed_memory_stops_page_faults_in_repeated_updates():
-    default, keep = faults("default"), faults("keep")
-    assert default > 50_000  # each step faults its large activations in again
-    assert keep < default / 5  # freed blocks are reused from the heap
+def has_mallinfo2() -> bool:
+    try:
+        return hasattr(ctypes.CDLL("libc.so.6"), "mallinfo2")
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or not has_mallinfo2(),
+                    reason="glibc malloc policy (mallinfo2: glibc >= 2.33)")
+def test_keep_freed_memory_serves_large_blocks_from_the_heap_and_keeps_them():
+    block = 64 * 2 ** 20
+    mapped, free = malloc_counts("default")
+    assert mapped >= block and free < block  # mmapped, and returned to the OS when freed
+    mapped, free = malloc_counts("keep")
+    assert mapped < block and free >= block  # from the heap, and kept there when freed

@@ -20,8 +20,9 @@ def test_bird_weights_hand_example():
     sums = torch.tensor([-4.0, -3.0, -2.0, -1.0, 0.0]) - 10.0
     per_step = torch.stack([sums / 2, sums / 2])  # H = 2
     weights = BIRDObjective(1.0, 0.0, 100).weights(states_with_log_prob(per_step))
-    expected = (sums - sums.mean()) / sums.std() + 1
-    torch.testing.assert_close(weights, expected.clamp(0, 2), rtol=1e-4, atol=1e-4)
+    # by hand: mean -12, std sqrt(2.5) = 1.5811; (s + 12) / 1.5811 + 1, clipped to [0, 2]
+    expected = torch.tensor([0.0, 0.36754, 1.0, 1.63246, 2.0])
+    torch.testing.assert_close(weights, expected, rtol=0, atol=1e-4)
     assert abs(weights.mean().item() - 1.0) < 1e-4
     clipped = BIRDObjective(0.5, 0.0, 100).weights(states_with_log_prob(per_step))
     assert clipped.min() == 0.5 and clipped.max() == 1.5

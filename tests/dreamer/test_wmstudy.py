@@ -1,4 +1,8 @@
+import copy
 import csv
+import json
+
+import numpy as np
 
 import torch
 
@@ -13,10 +17,11 @@ def debug_config():
 def test_dataset_cache_round_trip_and_split_separation(tmp_path):
     config = debug_config()
     train = wmstudy.load_dataset(config, tmp_path, "train", 2)
-    files = sorted(tmp_path.rglob("train/*.npz"))
-    stamps = [f.stat().st_mtime_ns for f in files]
+    first = sorted(tmp_path.rglob("train/*.npz"))[0]
+    marked = {**train[0], "marker": np.ones(len(train[0]["reward"]), np.float32)}
+    np.savez_compressed(first, **marked)  # a cached file that a recollection would overwrite
     again = wmstudy.load_dataset(config, tmp_path, "train", 2)  # reused, not recollected
-    assert [f.stat().st_mtime_ns for f in sorted(tmp_path.rglob("train/*.npz"))] == stamps
+    assert "marker" in again[0]
     for a, b in zip(train, again):
         assert (a["image"] == b["image"]).all()
     test = wmstudy.load_dataset(config, tmp_path, "test", 2)
@@ -93,11 +98,29 @@ def test_rerun_reuses_saved_rows_and_processes_can_share_out(tmp_path):
                              "--device", "cpu"])
     assert study("gru") == 0
     saved = tmp_path / "out" / "rows" / "gru_deter16_n1_s0.json"
-    stamp = saved.stat().st_mtime_ns
+    saved.write_text(json.dumps({**json.loads(saved.read_text()), "marker": 1}))
     assert study("ode") == 0  # a second "process", same --out
-    assert saved.stat().st_mtime_ns == stamp  # gru's row was not recomputed
+    assert json.loads(saved.read_text())["marker"] == 1  # gru's row was not recomputed
     with open(tmp_path / "out" / "results.csv") as f:
         cells = {r["cell"] for r in csv.DictReader(f)}
     assert cells == {"gru", "ode", "copy_last", "mean_image"}  # the report covers both
     assert study("gru", updates=3) == 0
-    assert saved.stat().st_mtime_ns != stamp  # other settings: recomputed, not reused
+    assert "marker" not in json.loads(saved.read_text())  # other settings: recomputed
+
+
+def test_transfer_starts_the_named_parts_from_the_source_model(episode_for):
+    config = debug_config()
+    episodes = [episode_for(30, seed=i) for i in range(2)]
+    cpu = torch.device("cpu")
+    source, _ = wmstudy.train_world_model(config, episodes, 2, 0, cpu, 2)
+    start = {}
+
+    def probe(model, update):
+        if update == 0:
+            start.update(copy.deepcopy(model.state_dict()))
+    wmstudy.train_world_model(config, episodes, 1, 1, cpu, 2, source, ("rssm.cell",), probe, 1)
+    reference = source.state_dict()
+    cell = [k for k in reference if k.startswith("rssm.cell.")]
+    assert cell and all(torch.equal(start[k], reference[k]) for k in cell)
+    encoder = [k for k in reference if k.startswith("encoder.")]
+    assert not any(torch.equal(start[k], reference[k]) for k in encoder)  # from scratch

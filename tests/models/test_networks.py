@@ -56,7 +56,14 @@ def test_tanh_normal_log_prob_matches_change_of_variables():
     base = torch.distributions.Normal(mean, std).log_prob(raw)
     expected = (base - torch.log(1 - action.square())).sum(-1)
     torch.testing.assert_close(log_prob, expected, rtol=1e-4, atol=1e-4)
-    assert math.isfinite(dist.entropy().item())
+
+
+def test_tanh_normal_entropy_estimate_near_the_normal_one_for_a_small_std():
+    """Near 0 tanh is the identity, so for Normal(0, 0.01) the squashed entropy is close to
+    the Normal's, 0.5 log(2 pi e 1e-4) = -3.1862; the one-sample estimates average to it."""
+    torch.manual_seed(0)
+    dist = TanhNormal(torch.zeros(20000, 1), torch.full((20000, 1), 0.01))
+    assert abs(dist.entropy().mean().item() - (-3.1862)) < 0.01
 
 
 def test_sample_mode_is_near_the_mode_of_the_squashed_density():
