@@ -6,7 +6,9 @@ SAC and 256 for NODA-SAC, 50 updates every 50 env steps; NODA: dopri5 at rtol = 
 steps (untimed), then trains `--steps` env steps per round (policy actions, updates,
 model training and imagined rollouts included; evaluation excluded), rounds interleaved
 (sac, noda_sac, sb3, sac, ...) on one thread each, in this one process. Ratios are medians
-of per-round ratios (absolute rates on a shared machine drift). Also reports the NODA
+of per-round ratios (absolute rates on a shared machine drift). `sac_batch256` (SAC alone
+at NODA-SAC's batch) and `ae_sac` (the model without the ODE) show where noda_sac's
+time goes. Also reports the NODA
 cell's function evaluations per ODE call (training forward and imagined steps) and, on
 the trained model, per call at a few tolerances (NFE - 2 = 6 x accepted dopri5 steps,
 plus rejected ones).
@@ -41,13 +43,14 @@ TASK, GYM_ID = "gym_hopper", "Hopper-v5"
 class Ours:
     """A StateTrainer driven as its loop does, without evaluation and logging."""
 
-    def __init__(self, variant: str, warmup: int, root: pathlib.Path) -> None:
+    def __init__(self, variant: str, warmup: int, root: pathlib.Path, name: str = "",
+                 **overrides: Any) -> None:
         from dreamer.state_trainer import StateTrainer
         config = configuration.compose(["defaults"], variant, {
             "task": TASK, "mf_start_steps": warmup, "mf_update_after": warmup,
-            "checkpoint_every": 10**9, "device": "cpu"})
-        self.name, self.config = variant, config
-        self.trainer = StateTrainer(config, root / variant)
+            "checkpoint_every": 10**9, "device": "cpu", **overrides})
+        self.name, self.config = name or variant, config
+        self.trainer = StateTrainer(config, root / self.name)
         self.advance(warmup)
 
     def advance(self, n: int) -> None:
@@ -115,6 +118,10 @@ def main() -> int:
                                  Ours("noda_sac", args.warmup, pathlib.Path(tmp))]
         if not args.no_sb3:
             contenders.append(SB3(args.warmup))
+        # where noda_sac's time goes: SAC alone at its batch (256), and AE-SAC (no ODE)
+        contenders.append(Ours("sac", args.warmup, pathlib.Path(tmp), "sac_batch256",
+                               mf_batch_size=256))
+        contenders.append(Ours("ae_sac", args.warmup, pathlib.Path(tmp)))
         rates: dict[str, list[float]] = {c.name: [] for c in contenders}
         for r in range(args.rounds):
             for contender in contenders:
@@ -138,7 +145,9 @@ def main() -> int:
         "torch": torch.__version__, "threads": torch.get_num_threads(),
         "steps_per_round": args.steps, "warmup": args.warmup, "rounds": args.rounds,
         "env_steps_per_s": {k: round(statistics.median(v), 1) for k, v in rates.items()},
-        "noda_sac_time_per_step_over_sac": round(ratio("sac", "noda_sac"), 2), "nfe": profile}
+        "noda_sac_time_per_step_over_sac": round(ratio("sac", "noda_sac"), 2),
+        "sac_batch256_time_per_step_over_sac": round(ratio("sac", "sac_batch256"), 2),
+        "ae_sac_time_per_step_over_sac": round(ratio("sac", "ae_sac"), 2), "nfe": profile}
     if not args.no_sb3:
         result["sac_over_sb3"] = round(ratio("sac", "sb3_sac"), 2)
     print(json.dumps(result, indent=1))
@@ -148,7 +157,9 @@ def main() -> int:
     if "sac_over_sb3" in result:
         print(f"sac / sb3_sac rate: {result['sac_over_sb3']}x (goal >= 2)")
     print(f"noda_sac time per env step / sac's: {result['noda_sac_time_per_step_over_sac']}x "
-          f"(goal <= 2)")
+          f"(goal <= 2; SAC alone at noda_sac's batch 256: "
+          f"{result['sac_batch256_time_per_step_over_sac']}x, ae_sac: "
+          f"{result['ae_sac_time_per_step_over_sac']}x)")
     atomic_write(pathlib.Path(args.out), json.dumps(result, indent=1))
     return 0
 

@@ -86,7 +86,8 @@ class StateTrainer:
         saved = checkpoint.load(self.logdir / "checkpoint.pt")
         if saved is not None:
             self.load(saved)
-        self.logger = Logger(self.logdir, self.step)
+        # rows at the checkpoint's step were logged before it was saved: keep them
+        self.logger = Logger(self.logdir, self.step + 1 if saved is not None else 0)
         self.logger.text("eval_action", eval_rule(config))
         self.resumed_from = self.step if saved is not None else None
         self.obs: np.ndarray | None = None  # None: the next step starts an episode

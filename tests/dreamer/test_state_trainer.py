@@ -112,3 +112,13 @@ def test_model_variant_resumes_and_rebuilds_the_imagined_replay(tmp_path):
     assert torch.equal(params(resumed.simulator), params(first.simulator))
     resumed.run()
     assert len(resumed.imagined) > 0 and resumed.step == 300
+
+
+def test_resume_keeps_the_rows_logged_at_the_checkpoint_step(tmp_path):
+    first = StateTrainer(config("sac", steps=200), tmp_path)
+    first.run()  # evaluates at 200, then saves at 200
+    assert [r["step"] for r in read_metrics(tmp_path / "metrics.jsonl") if "eval_return" in r] == [200]
+    resumed = StateTrainer(config("sac", steps=400), tmp_path)
+    resumed.run()
+    rows = [r["step"] for r in read_metrics(tmp_path / "metrics.jsonl") if "eval_return" in r]
+    assert rows == [200, 400]

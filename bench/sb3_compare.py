@@ -1,0 +1,110 @@
+"""Stable-Baselines3's SAC on the same tasks, budget, seeds and evaluation as our `sac`.
+
+    nice -n 10 python bench/sb3_compare.py --tasks gym_hopper gym_inverted_pendulum \
+        --seeds 0 1 --steps 200000 --root runs/mf_sb3
+    python -m dreamer.report runs/mf_sb3 --out results/mf_sb3   # or both roots' parent
+
+Spinning Up's (the paper's) settings, as configs.yaml `defaults`: 256 x 256, lr 1e-3,
+alpha 0.2 fixed, gamma 0.99, tau 0.005 (polyak 0.995), batch 100, replay 1e6, 50 gradient
+steps every 50 env steps from env step 1000 on, uniform random actions for the first
+10000 env steps (SB3 ties random actions to `learning_starts`; the subclass below keeps
+them apart as Spinning Up does). Every 4000 env steps, 10 deterministic episodes on a
+separate env (seed + 10000), at most 1000 env steps each. Each run writes `config.yaml`
+(task, variant `sb3_sac`, seed, eval_every) and `metrics.jsonl` in
+`<root>/<task>/sb3_sac/s<seed>`, the layout `dreamer.report` reads; a finished run
+(`done.json`) is skipped, an unfinished one starts over.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import numpy as np
+import torch
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from dreamer import config as configuration  # noqa: E402
+from dreamer.checkpoint import atomic_write  # noqa: E402
+from envs.gym import GYM_TASKS, GymEnv  # noqa: E402
+
+
+def run(task: str, seed: int, steps: int, logdir: pathlib.Path, eval_every: int = 4000,
+        eval_episodes: int = 10) -> None:
+    import gymnasium
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    defaults = configuration.compose(["defaults"], "sac", {"task": task})
+
+    class SpinningUpSAC(SAC):
+        """Random actions for the first `start_steps` env steps, updates from `learning_starts`."""
+        start_steps = defaults.mf_start_steps
+
+        def _sample_action(self, learning_starts, *args, **kwargs):
+            return super()._sample_action(max(learning_starts, self.start_steps), *args, **kwargs)
+
+    logdir.mkdir(parents=True, exist_ok=True)
+    configuration.save(configuration.Config(
+        {"task": task, "variant": "sb3_sac", "seed": seed, "eval_every": eval_every,
+         "steps": steps, "library": "stable-baselines3"}), logdir / "config.yaml")
+    metrics = open(logdir / "metrics.jsonl", "w")
+    eval_env = GymEnv(task, seed + 10_000, defaults.mf_max_ep_len)
+
+    class Evaluate(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % eval_every == 0:
+                returns = []
+                for _ in range(eval_episodes):
+                    obs, total, done = eval_env.reset(), 0.0, False
+                    while not done:
+                        action, _ = self.model.predict(obs, deterministic=True)
+                        # SB3 acts in the env's units; GymEnv takes [-1, 1]
+                        action = (action - eval_env._offset) / eval_env._scale
+                        obs, reward, terminated, truncated = eval_env.step(action)
+                        total, done = total + reward, terminated or truncated
+                    returns.append(total)
+                row = {"step": self.num_timesteps, "eval_return": float(np.mean(returns)),
+                       "eval_return_std": float(np.std(returns))}
+                metrics.write(json.dumps(row) + "\n")
+                metrics.flush()
+                print(f"{task} s{seed} step {self.num_timesteps}: eval {row['eval_return']:.1f}",
+                      flush=True)
+            return True
+
+    torch.set_num_threads(1)
+    env = gymnasium.make(GYM_TASKS[task][0], max_episode_steps=eval_env.max_steps)
+    model = SpinningUpSAC(
+        "MlpPolicy", env, learning_rate=defaults.mf_lr, buffer_size=defaults.mf_replay_size,
+        learning_starts=defaults.mf_update_after, batch_size=defaults.mf_batch_size,
+        tau=1.0 - defaults.mf_polyak, gamma=defaults.gamma,
+        train_freq=(defaults.mf_update_every, "step"), gradient_steps=defaults.mf_update_every,
+        ent_coef=defaults.sac_alpha, policy_kwargs={"net_arch": [defaults.mf_hidden] * defaults.mf_layers},
+        seed=seed, device="cpu", verbose=0)
+    model.learn(steps, callback=Evaluate())
+    metrics.close()
+    atomic_write(logdir / "done.json", json.dumps({"step": steps}))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=["gym_hopper"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--steps", type=int, default=200_000)
+    parser.add_argument("--root", type=pathlib.Path, default=pathlib.Path("runs/mf_sb3"))
+    args = parser.parse_args(argv)
+    for task in args.tasks:
+        for seed in args.seeds:
+            logdir = args.root / task / "sb3_sac" / f"s{seed}"
+            done = logdir / "done.json"
+            if done.exists() and json.loads(done.read_text())["step"] >= args.steps:
+                continue
+            run(task, seed, args.steps, logdir)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
