@@ -35,6 +35,17 @@ from dreamer.trainer import run_episode  # noqa: E402
 from envs import DMCEnv, make_env  # noqa: E402
 
 PRECISIONS = {"fp32": "32", "bf16": "bf16"}
+# Dense spec peaks (TFLOP/s) of GPUs by name: fp32 without tensor cores, bf16 with them.
+SPEC_PEAK_TFLOPS = {"H200": {"fp32": 67.0, "bf16": 989.0}, "H100": {"fp32": 67.0, "bf16": 989.0},
+                    "A100": {"fp32": 19.5, "bf16": 312.0}, "L4": {"fp32": 30.3, "bf16": 121.0}}
+
+
+def spec_peak(device_name: str) -> dict[str, float] | None:
+    """The spec sheet's peak for a known GPU (SXM figures for H100/H200), else None."""
+    for name, peak in SPEC_PEAK_TFLOPS.items():
+        if name in device_name:
+            return peak
+    return None
 ACTION_DIM = 6  # walker
 
 
@@ -105,12 +116,19 @@ def update_steps(preset: str, variant: str, precision: str, overrides: dict[str,
     agent = Dreamer(config, ACTION_DIM, device)
     batch = synthetic_batch(config, device)
 
-    def world_model_step() -> None:
+    def world_model_step() -> None:  # the agent's own steps, gradient clipping included
         agent.optimizers["model"].zero_grad(set_to_none=True)
-        with agent.autocast():
-            loss, _, _ = agent.world_model.loss(batch)
-        loss.backward()
-        agent.optimizers["model"].step()
+        agent.model_gradients(batch)
+        agent.step_optimizers(("model",))
+
+    with agent.autocast(), torch.no_grad():
+        post = agent.world_model.loss(batch)[1].detach()  # the start states of imagination
+
+    def behavior_step() -> None:
+        for name in ("actor", "value"):
+            agent.optimizers[name].zero_grad(set_to_none=True)
+        agent.behavior_gradients(post)
+        agent.step_optimizers(("actor", "value"))
 
     def nfe() -> float | None:
         """ODE function evaluations per RSSM step over one update (None for the GRU)."""
@@ -118,7 +136,8 @@ def update_steps(preset: str, variant: str, precision: str, overrides: dict[str,
         agent.update(batch)
         return agent.world_model.rssm.cell.stats().get("ode_nfe")
 
-    return {"update": lambda: agent.update(batch), "world_model": world_model_step, "nfe": nfe}
+    return {"update": lambda: agent.update(batch), "world_model": world_model_step,
+            "behavior": behavior_step, "nfe": nfe}
 
 
 def per_round_ratios(times: dict, name: Any, reference: Any) -> list[float]:
@@ -134,7 +153,8 @@ def per_round_median(times: dict, name: Any, reference: Any) -> float:
 def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
                  device: torch.device) -> dict[str, dict[str, dict[str, Any]]]:
     """{variant label: {precision: entry}} for one preset. An entry holds the median seconds
-    of the update, of its world-model part and of the rest (`behavior`), the median per-round
+    of the update, of its world-model step and of its behaviour step (each timed alone,
+    gradient clipping and optimiser steps included), the median per-round
     ratio of the update to gru's in the same precision, and on CUDA the peak memory of an
     update; gru's entries also hold the world-model FLOPs, the per-round median of its
     FLOP/s over the same round's matmul FLOP/s (`world_model_mfu`: the host's speed drifts)
@@ -148,7 +168,9 @@ def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
              "world_model": interleaved_seconds(
                  {**{k: s["world_model"] for k, s in steps.items()},
                   **{("matmul", precision): work for precision, (work, _) in matmuls.items()}},
-                 reps, device)}
+                 reps, device),
+             "behavior": interleaved_seconds({k: s["behavior"] for k, s in steps.items()},
+                                             reps, device)}
     entries: dict[str, dict[str, dict[str, Any]]] = {}
     for (label, precision), step in steps.items():
         memory = None  # JSON null: on CPU only the process's high-water mark is known (main)
@@ -156,11 +178,10 @@ def bench_preset(preset: str, variants: list[tuple[str, str, dict]], reps: int,
             torch.cuda.reset_peak_memory_stats()
             step["update"]()
             memory = torch.cuda.max_memory_allocated() / 2 ** 20
-        update, world_model = (statistics.median(times[key][label, precision])
-                               for key in ("update", "world_model"))
+        update, world_model, behavior = (statistics.median(times[key][label, precision])
+                                         for key in ("update", "world_model", "behavior"))
         entries.setdefault(label, {})[precision] = {
-            "update": update, "world_model": world_model,
-            "behavior": max(update - world_model, 0.0),
+            "update": update, "world_model": world_model, "behavior": behavior,
             "ratio_to_gru": per_round_median(times["update"], (label, precision),
                                              ("gru", precision)),
             "peak_memory_mb": memory, "ode_nfe": step["nfe"]()}
@@ -293,7 +314,8 @@ def main() -> int:
     gru = {"gru": timings["gru"]}
     results["bf16_speedup"] = {p: by_q["bf16"]["bf16_speedup"]  # median per-round ratio
                                for p, by_q in timings["gru"].items()}
-    results["world_model_mfu"] = pick(gru, "world_model_mfu")["gru"]
+    results["world_model_mfu"] = pick(gru, "world_model_mfu")["gru"]  # of the measured GEMM
+    results["spec_peak_tflops"] = spec_peak(name) if device.type == "cuda" else None
     results["peak_tflops_during"] = pick(gru, "matmul_tflops")["gru"]  # per preset, median
     results["world_model_tflops"] = {
         p: {q: e["world_model_flops"] / e["world_model"] / 1e12 for q, e in by_q.items()}
@@ -330,10 +352,18 @@ def print_table(results: dict[str, Any]) -> None:
         mfu, tflops = results["world_model_mfu"][preset], results["world_model_tflops"][preset]
         during = results["peak_tflops_during"][preset]
         print(f"{preset}: bf16 speed-up {speedup:.2f}x; world-model update "
-              f"{tflops['fp32']:.2f} TFLOP/s fp32 ({100 * mfu['fp32']:.1f}% of the matmul peak "
-              f"of the same rounds, {during['fp32']:.2f}), {tflops['bf16']:.2f} TFLOP/s bf16 "
-              f"({100 * mfu['bf16']:.1f}% of {during['bf16']:.2f})")
+              f"{tflops['fp32']:.2f} TFLOP/s fp32 ({100 * mfu['fp32']:.1f}% of the measured "
+              f"GEMM rate of the same rounds, {during['fp32']:.2f}), {tflops['bf16']:.2f} "
+              f"TFLOP/s bf16 ({100 * mfu['bf16']:.1f}% of the measured {during['bf16']:.2f})")
+        spec = results.get("spec_peak_tflops")
+        if spec:
+            print(f"{preset}: against the device's spec peak: fp32 "
+                  f"{100 * tflops['fp32'] / spec['fp32']:.1f}% of {spec['fp32']:.0f}, bf16 "
+                  f"{100 * tflops['bf16'] / spec['bf16']:.1f}% of {spec['bf16']:.0f} TFLOP/s")
     goal = results["ode_goal_ratio"]
+    section = results["ratio_to_gru"]["ode"]["cpu"]
+    print(f"ode (rk4, 1 step) / gru at the cpu preset, in the all-variant section: fp32 "
+          f"{section['fp32']:.2f}, bf16 {section['bf16']:.2f}")
     print("ode (rk4, 1 step) / gru at the cpu preset, the two alone: " + ", ".join(
         f"{q} {g['median']:.2f} (quartiles {g['quartiles'][0]:.2f}-{g['quartiles'][1]:.2f}, "
         f"{g['rounds']} rounds)" for q, g in goal.items()))

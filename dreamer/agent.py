@@ -83,31 +83,50 @@ class Dreamer(nn.Module):
         """
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
+        post, metrics = self.model_gradients(batch)
+        metrics.update(self.behavior_gradients(post.detach()))
+        metrics.update(self.step_optimizers(("model", "actor", "value")))
+        for name, value in self.world_model.rssm.cell.stats().items():
+            metrics[name] = torch.tensor(value)
+        return metrics
+
+    def model_gradients(self, batch: dict[str, torch.Tensor]
+                        ) -> tuple[State, dict[str, torch.Tensor]]:
+        """The world model's loss and its gradients (accumulated in .grad); returns the
+        posterior states [B, T, ...] and detached metrics."""
         with self.autocast():
             model_loss, post, metrics = self.world_model.loss(batch)
         model_loss.backward()
+        return post, metrics
+
+    def behavior_gradients(self, post: State) -> dict[str, torch.Tensor]:
+        """Actor and value losses from imagination at the detached posterior `post`; each
+        network's .grad gets only its own loss's gradient (the actor's loss also reaches
+        the value net, through the bootstrap, and the world model)."""
         with self.autocast():
-            actor_loss, value_loss, behavior_metrics = self.behavior.losses(
-                post.detach(), self.world_model.rssm, self.world_model.reward)
+            actor_loss, value_loss, metrics = self.behavior.losses(
+                post, self.world_model.rssm, self.world_model.reward)
         actor_grads = torch.autograd.grad(actor_loss, self.actor_params, retain_graph=True)
         value_grads = torch.autograd.grad(value_loss, self.value_params)
         for params, grads in ((self.actor_params, actor_grads), (self.value_params, value_grads)):
             for param, grad in zip(params, grads):
                 param.grad = grad
-        norms = {name: nn.utils.clip_grad_norm_(params, self.config.grad_clip)
-                 for name, params in (("model", self.model_params), ("actor", self.actor_params),
-                                      ("value", self.value_params))}
+        return metrics
+
+    def step_optimizers(self, names: tuple[str, ...]) -> dict[str, torch.Tensor]:
+        """Clip each named network's gradient norm to `grad_clip`, then step their
+        optimisers if every norm is finite (else none, counted). Returns the norms."""
+        params = {"model": self.model_params, "actor": self.actor_params,
+                  "value": self.value_params}
+        norms = {name: nn.utils.clip_grad_norm_(params[name], self.config.grad_clip)
+                 for name in names}
         if bool(torch.isfinite(torch.stack(list(norms.values()))).all()):
-            for optimizer in self.optimizers.values():
-                optimizer.step()
+            for name in names:
+                self.optimizers[name].step()
             self.nonfinite_updates = 0
         else:
             self.nonfinite_updates += 1
-        metrics.update(behavior_metrics)
-        metrics.update({f"{name}_grad_norm": norm.detach() for name, norm in norms.items()})
-        for name, value in self.world_model.rssm.cell.stats().items():
-            metrics[name] = torch.tensor(value)
-        return metrics
+        return {f"{name}_grad_norm": norm.detach() for name, norm in norms.items()}
 
     @torch.no_grad()
     def act(self, image: torch.Tensor, state: tuple[State, torch.Tensor] | None,

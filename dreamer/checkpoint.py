@@ -71,13 +71,19 @@ def load_random_state(state: np.random.RandomState, saved: dict[str, Any]) -> No
 
 
 def capture_rngs(rng: np.random.Generator, envs: dict[str, Any]) -> dict[str, Any]:
-    """torch's, the trainer's numpy Generator's and each env's task RNG."""
-    return {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state,
-            "envs": {name: random_state_dict(env.random_state()) for name, env in envs.items()}}
+    """torch's (CPU, and every CUDA device's when CUDA is up), the trainer's numpy
+    Generator's and each env's task RNG."""
+    saved = {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state,
+             "envs": {name: random_state_dict(env.random_state()) for name, env in envs.items()}}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        saved["cuda"] = torch.cuda.get_rng_state_all()
+    return saved
 
 
 def restore_rngs(saved: dict[str, Any], rng: np.random.Generator, envs: dict[str, Any]) -> None:
     torch.set_rng_state(saved["torch"])
+    if "cuda" in saved and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(saved["cuda"])
     rng.bit_generator.state = saved["numpy"]
     for name, env in envs.items():
         load_random_state(env.random_state(), saved["envs"][name])

@@ -12,6 +12,17 @@ def debug_config(variant: str = "gru", **overrides):
     return configuration.compose(["defaults", "debug"], variant, overrides)
 
 
+def pytest_collection_modifyitems(config, items):
+    """Tests marked `cuda` skip on a machine without a CUDA device."""
+    import torch
+    if torch.cuda.is_available():
+        return
+    skip = pytest.mark.skip(reason="needs a CUDA device")
+    for item in items:
+        if "cuda" in item.keywords:
+            item.add_marker(skip)
+
+
 @pytest.fixture
 def make_config():
     return debug_config

@@ -1,4 +1,8 @@
+import numpy as np
 import pytest
+import torch
+
+from dreamer.checkpoint import capture_rngs, restore_rngs
 
 from dreamer.checkpoint import WriteError, atomic_write
 
@@ -17,3 +21,29 @@ def test_a_failed_write_names_the_path_and_keeps_the_old_file(tmp_path):
     with pytest.raises(WriteError, match="could not write .*checkpoint.pt"):
         atomic_write(path, b"new")
     assert path.read_bytes() == b"old"
+
+
+@pytest.mark.cuda
+def test_cuda_rng_states_round_trip():
+    torch.cuda.init()
+    rng = np.random.default_rng(0)
+    saved = capture_rngs(rng, {})
+    assert "cuda" in saved
+    expected = torch.randn(4, device="cuda")
+    torch.randn(4, device="cuda")  # move on
+    restore_rngs(saved, rng, {})
+    torch.testing.assert_close(torch.randn(4, device="cuda"), expected)
+
+
+@pytest.mark.cuda
+def test_update_and_act_on_cuda(make_config, batch_for):
+    from dreamer.agent import Dreamer
+    for precision in ("32", "bf16"):
+        config = make_config(precision=precision, device="cuda")
+        agent = Dreamer(config, 2, torch.device("cuda"))
+        batch = {k: v.cuda() for k, v in batch_for(config).items()}
+        metrics = agent.update(batch)
+        assert all(torch.isfinite(v).all() for v in metrics.values())
+        image = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8, device="cuda")
+        action, _ = agent.act(image, None, explore=False)
+        assert action.device.type == "cuda" and action.shape == (2, 2)
