@@ -15,8 +15,10 @@ from typing import Any, Iterable, Sequence
 from ruamel.yaml import YAML
 
 from dreamer.checkpoint import atomic_write
+from dreamer.objectives import OBJECTIVES
 from models.kernels import KERNELS
-from models.ode import FIELD_INITS, INITIAL_STATES, METHODS, SMOOTH_ACTIVATIONS
+from models.ode import FIELD_INITS, FIELDS, INITIAL_STATES, METHODS, SMOOTH_ACTIVATIONS
+from models.registry import CELLS
 
 CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "configs.yaml"
 PIXEL_VARIANTS = ("gru", "ode", "ode_hamiltonian", "bird", "ode_bird", "dreamer_window")
@@ -27,15 +29,15 @@ CHOICES = {
     "variant": VARIANTS,
     "precision": ("32", "bf16"),
     "render_quality": ("paper", "fast"),
-    "cell": ("gru", "ode"),
-    "ode_field": ("mlp", "hamiltonian"),
+    "cell": tuple(CELLS),
+    "ode_field": tuple(FIELDS),
     "ode_method": METHODS,
     "ode_act": ("elu", "tanh", "softplus"),
     "ode_init": FIELD_INITS,
     "ode_initial": INITIAL_STATES,
     "eval_action": ("sample_mode", "tanh_mean"),
     "kernels": KERNELS,
-    "objective": ("dreamer", "bird"),
+    "objective": tuple(OBJECTIVES),
     "sim_transition": ("ode", "mlp"),
 }
 POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",

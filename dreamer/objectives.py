@@ -45,11 +45,14 @@ class BIRDObjective(DreamerObjective):
         return self.alpha * actor(post_feat.detach()).entropy().mean()
 
 
+# Behaviour objectives by name (`objective`): builders from the config.
+OBJECTIVES = {
+    "dreamer": lambda config: DreamerObjective(),
+    "bird": lambda config: BIRDObjective(config.bird_reweight_clip, config.bird_ent_alpha,
+                                         config.bird_buffer_episodes),
+}
+
+
 def make_objective(config: Any) -> DreamerObjective:
-    """The objective named by `config.objective` ('dreamer' or 'bird')."""
-    objectives = {
-        "dreamer": DreamerObjective,
-        "bird": lambda: BIRDObjective(config.bird_reweight_clip, config.bird_ent_alpha,
-                                      config.bird_buffer_episodes),
-    }
-    return objectives[config.objective]()
+    """The objective named by `config.objective`."""
+    return OBJECTIVES[config.objective](config)

@@ -269,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="dmc_pendulum_swingup")
     parser.add_argument("--cells", nargs="+", default=["gru", "ode", "ode_hamiltonian"],
-                        choices=("gru", "ode", "ode_hamiltonian"))
+                        choices=configuration.PIXEL_VARIANTS)
     parser.add_argument("--train-episodes", nargs="+", type=int, default=[5, 10, 20, 40])
     parser.add_argument("--test-episodes", type=int, default=5)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])

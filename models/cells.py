@@ -2,11 +2,9 @@
 
 Every cell maps an input x [B, input_size] (the embedded previous stochastic state and
 action) and the deterministic state h [B, size] to the next h [B, size], in fp32.
-`make_cell` picks the implementation by name (`config.cell`).
+`models.registry.make_cell` picks the implementation by name (`config.cell`).
 """
 from __future__ import annotations
-
-from typing import Any
 
 import torch
 from torch import nn
@@ -35,13 +33,3 @@ class GRUCell(DeterministicCell):
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         return self.gru(x, h).float()
-
-
-def make_cell(config: Any, input_size: int) -> DeterministicCell:
-    """The cell named by `config.cell` ('gru' or 'ode'), with input x of `input_size`."""
-    from models.ode import ODECell  # torchdiffeq is only needed for the ODE cell
-    cells = {
-        "gru": lambda: GRUCell(input_size, config.deter),
-        "ode": lambda: ODECell.from_config(config, input_size),
-    }
-    return cells[config.cell]()

@@ -169,6 +169,17 @@ class Dynamics(nn.Module):
         return torch.cat([dh, torch.zeros_like(x)], -1)
 
 
+# ODE vector fields by name (`ode_field`): builders from the config, the state size and the
+# size of the input x held constant over the interval.
+FIELDS: dict[str, Any] = {
+    "mlp": lambda config, size, input_size: MLPField(
+        size, input_size, config.ode_hidden, config.ode_layers, config.ode_act, config.ode_init),
+    "hamiltonian": lambda config, size, input_size: HamiltonianField(
+        size // 2, input_size, config.ode_hidden, config.ode_layers, config.ode_act,
+        config.ode_damping, config.ode_init),
+}
+
+
 def _at_least_fp32(x: torch.Tensor) -> torch.Tensor:
     return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
 
@@ -215,14 +226,8 @@ class ODECell(DeterministicCell):
     def from_config(cls, config: Any, input_size: int) -> "ODECell":
         """Build from the `ode_*` keys; `ode_dof` = K > 0 sets the state size to 2K."""
         size = 2 * config.ode_dof if config.ode_dof else config.deter
-        fields = {
-            "mlp": lambda: MLPField(size, input_size, config.ode_hidden, config.ode_layers,
-                                    config.ode_act, config.ode_init),
-            "hamiltonian": lambda: HamiltonianField(size // 2, input_size, config.ode_hidden,
-                                                    config.ode_layers, config.ode_act,
-                                                    config.ode_damping, config.ode_init),
-        }
-        return cls(fields[config.ode_field](), size, config.ode_tau, config.ode_method,
+        field = FIELDS[config.ode_field](config, size, input_size)
+        return cls(field, size, config.ode_tau, config.ode_method,
                    config.ode_steps, config.ode_rtol, config.ode_atol, config.ode_adjoint,
                    config.ode_initial, input_size)
 
