@@ -151,7 +151,8 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
 
 
 def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
-    """One panel per task, one line per variant: mean over seeds with a std band."""
+    """One panel per task, one line per variant: mean over the seeds that reached each step,
+    with a std band; solid while all seeds are in, dotted (n in the legend) after."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -170,9 +171,16 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
             stats = [[c.returns[c.steps == s][0] for c in curves if s in c.steps] for s in steps]
             mean = np.array([np.mean(v) for v in stats])
             std = np.array([np.std(v) for v in stats])
+            count = np.array([len(v) for v in stats])  # seeds that reached each step
             name = VARIANT_NAMES.get(variant, MF_NAMES.get(variant, variant))
-            axis.plot(steps, mean, color=color, label=f"{name} "
-                                                      f"({len(curves)} seeds)")
+            full = count == len(curves)  # solid while every seed is in the mean
+            last = int(np.nonzero(full)[0].max()) + 1 if full.any() else 0
+            axis.plot(steps[:last], mean[:last], color=color,
+                      label=f"{name} (n = {len(curves)} seeds)")
+            if last < len(steps):  # dotted where fewer seeds have reached the step
+                axis.plot(steps[max(last - 1, 0):], mean[max(last - 1, 0):], color=color,
+                          linestyle=":", label=f"{name} (n = {count[last:].min()}-"
+                                               f"{count[last:].max()} after {steps[last - 1] if last else 0:,})")
             axis.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2)
             if (task, variant) in paper:
                 value, spread = paper[(task, variant)]
