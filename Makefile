@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
 
-.PHONY: install train test bench tensorboard smoke-sweep smoke-study clean
+.PHONY: install train test bench tensorboard smoke-sweep smoke-study device-bundle device-check clean
 
 install: $(VENV)/.installed
 
@@ -38,6 +38,14 @@ smoke-study: install
 	$(PY) -m dreamer.wmstudy --task dmc_pendulum_swingup --cells gru ode ode_hamiltonian \
 		--train-episodes 2 4 --test-episodes 2 --seeds 0 1 --updates 30 \
 		--configs defaults debug --out results/smoke_study
+
+# GPU: build device_bundle/ here (wheels + trimmed dm_control, <= 64 MiB), carry it with the
+# checkout to a CUDA machine and run `bash bench/device_check.sh` there (README: "On a GPU").
+device-bundle: install
+	$(PY) bench/device_bundle.py
+
+device-check:
+	bash bench/device_check.sh
 
 tensorboard: install
 	$(PY) -m tensorboard.main --logdir runs --host localhost --port 6006

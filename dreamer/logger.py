@@ -3,6 +3,9 @@
 On resume from env step s, both continue without duplicates: TensorBoard's events from
 step s on are purged (`purge_step`), and `metrics.jsonl` is rewritten without rows at or
 after s (and without a torn last line from a crash), atomically.
+
+Without the tensorboard package (a bare CUDA image, bench/device_check.sh) only
+metrics.jsonl is written, with one warning; videos need tensorboard and Pillow.
 """
 from __future__ import annotations
 
@@ -12,10 +15,15 @@ import math
 import pathlib
 from typing import Any
 
+import warnings
+
 import numpy as np
-from PIL import Image
-from tensorboard.compat.proto.summary_pb2 import Summary
-from torch.utils.tensorboard import SummaryWriter
+
+try:
+    from tensorboard.compat.proto.summary_pb2 import Summary
+    from torch.utils.tensorboard import SummaryWriter
+except ImportError:  # metrics.jsonl only
+    SummaryWriter = None
 
 from dreamer.checkpoint import atomic_write
 
@@ -34,6 +42,7 @@ def read_metrics(path: pathlib.Path) -> list[dict[str, Any]]:
 
 def gif_bytes(video: np.ndarray, fps: int = 10) -> bytes:
     """uint8 [T, 3, H, W] -> animated GIF."""
+    from PIL import Image
     frames = [Image.fromarray(np.ascontiguousarray(f.transpose(1, 2, 0))) for f in video]
     with io.BytesIO() as buffer:
         frames[0].save(buffer, format="GIF", save_all=True, append_images=frames[1:],
@@ -47,7 +56,10 @@ class Logger:
         self.path = self.logdir / "metrics.jsonl"
         kept = [row for row in read_metrics(self.path) if row.get("step", math.inf) < step]
         atomic_write(self.path, "".join(json.dumps(row) + "\n" for row in kept))
-        self.writer = SummaryWriter(str(self.logdir), purge_step=step if step else None)
+        self.writer = (SummaryWriter(str(self.logdir), purge_step=step if step else None)
+                       if SummaryWriter is not None else None)
+        if self.writer is None:
+            warnings.warn("tensorboard is not installed: metrics go to metrics.jsonl only")
         self._file = open(self.path, "a")
 
     def scalars(self, step: int, metrics: dict[str, float]) -> None:
@@ -55,11 +67,14 @@ class Logger:
         row = {"step": int(step), **{k: float(v) for k, v in metrics.items()}}
         self._file.write(json.dumps(row) + "\n")  # one write per row: no torn lines mid-run
         self._file.flush()
-        for name, value in metrics.items():
-            self.writer.add_scalar(name, float(value), step)
+        if self.writer is not None:
+            for name, value in metrics.items():
+                self.writer.add_scalar(name, float(value), step)
 
     def video(self, name: str, step: int, video: np.ndarray, fps: int = 10) -> None:
         """An animated GIF (TensorBoard's Images tab) from uint8 [T, 3, H, W]."""
+        if self.writer is None:
+            return
         image = Summary.Image(height=video.shape[2], width=video.shape[3], colorspace=3,
                               encoded_image_string=gif_bytes(video, fps))
         self.writer._get_file_writer().add_summary(
@@ -67,11 +82,14 @@ class Logger:
 
     def text(self, name: str, text: str) -> None:
         """A text note in TensorBoard's Text tab (e.g. the evaluation rule of a run)."""
-        self.writer.add_text(name, text, 0)
+        if self.writer is not None:
+            self.writer.add_text(name, text, 0)
 
     def flush(self) -> None:
-        self.writer.flush()
+        if self.writer is not None:
+            self.writer.flush()
 
     def close(self) -> None:
-        self.writer.close()
+        if self.writer is not None:
+            self.writer.close()
         self._file.close()
