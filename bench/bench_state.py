@@ -13,7 +13,7 @@ cell's function evaluations per ODE call (training forward and imagined steps) a
 the trained model, per call at a few tolerances (NFE - 2 = 6 x accepted dopri5 steps,
 plus rejected ones).
 
-    python bench/bench_state.py [--steps 2500] [--warmup 2000] [--rounds 2]
+    python bench/bench_state.py [--steps 500] [--warmup 2000] [--rounds 6]
                                 [--out bench/results_state.json]
 """
 from __future__ import annotations
@@ -106,9 +106,10 @@ def nfe_profile(trainer: Any) -> dict[str, Any]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2500, help="timed env steps per round")
+    parser.add_argument("--steps", type=int, default=500,
+                        help="timed env steps per round (half for the model-based rows)")
     parser.add_argument("--warmup", type=int, default=2000, help="random env steps first")
-    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--no-sb3", action="store_true", help="ours only")
     parser.add_argument("--out", default=str(ROOT / "bench" / "results_state.json"))
     args = parser.parse_args()
@@ -122,12 +123,17 @@ def main() -> int:
         contenders.append(Ours("sac", args.warmup, pathlib.Path(tmp), "sac_batch256",
                                mf_batch_size=256))
         contenders.append(Ours("ae_sac", args.warmup, pathlib.Path(tmp)))
+        # the option: one rk4 step over tau (4 NFE per call instead of dopri5's ~20)
+        contenders.append(Ours("noda_sac", args.warmup, pathlib.Path(tmp), "noda_sac_rk4",
+                               ode_method="rk4"))
+        slow = {"noda_sac", "ae_sac", "noda_sac_rk4"}  # half the steps per round
         rates: dict[str, list[float]] = {c.name: [] for c in contenders}
         for r in range(args.rounds):
             for contender in contenders:
+                steps = args.steps // 2 if contender.name in slow else args.steps
                 start = time.perf_counter()
-                contender.advance(args.steps)
-                rates[contender.name].append(args.steps / (time.perf_counter() - start))
+                contender.advance(steps)
+                rates[contender.name].append(steps / (time.perf_counter() - start))
             print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rates.items()),
                   flush=True)
         noda = contenders[1].trainer
@@ -147,7 +153,9 @@ def main() -> int:
         "env_steps_per_s": {k: round(statistics.median(v), 1) for k, v in rates.items()},
         "noda_sac_time_per_step_over_sac": round(ratio("sac", "noda_sac"), 2),
         "sac_batch256_time_per_step_over_sac": round(ratio("sac", "sac_batch256"), 2),
-        "ae_sac_time_per_step_over_sac": round(ratio("sac", "ae_sac"), 2), "nfe": profile}
+        "ae_sac_time_per_step_over_sac": round(ratio("sac", "ae_sac"), 2),
+        "noda_sac_rk4_time_per_step_over_sac": round(ratio("sac", "noda_sac_rk4"), 2),
+        "per_round": {k: [round(x, 1) for x in v] for k, v in rates.items()}, "nfe": profile}
     if not args.no_sb3:
         result["sac_over_sb3"] = round(ratio("sac", "sb3_sac"), 2)
     print(json.dumps(result, indent=1))
@@ -159,7 +167,8 @@ def main() -> int:
     print(f"noda_sac time per env step / sac's: {result['noda_sac_time_per_step_over_sac']}x "
           f"(goal <= 2; SAC alone at noda_sac's batch 256: "
           f"{result['sac_batch256_time_per_step_over_sac']}x, ae_sac: "
-          f"{result['ae_sac_time_per_step_over_sac']}x)")
+          f"{result['ae_sac_time_per_step_over_sac']}x, noda_sac with one rk4 step: "
+          f"{result['noda_sac_rk4_time_per_step_over_sac']}x)")
     atomic_write(pathlib.Path(args.out), json.dumps(result, indent=1))
     return 0
 
