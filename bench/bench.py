@@ -268,7 +268,8 @@ def main() -> int:
     parser.add_argument("--cpu-reps", type=int, default=7, help="timed rounds at the cpu preset")
     parser.add_argument("--goal-reps", type=int, default=25,
                         help="rounds of gru and ode alone at the cpu preset (the ODE goal)")
-    parser.add_argument("--quick", action="store_true", help="cpu preset only, 1 round")
+    parser.add_argument("--quick", action="store_true",
+                        help="cpu preset only, 1 round, of the solver variants only noda_authors")
     parser.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
     args = parser.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -296,6 +297,8 @@ def main() -> int:
                        ("ode_dopri5", "ode", {"ode_method": "dopri5"}),
                        ("ode_noda_authors", "ode", noda_authors),
                        ("ode_noda_authors_input", "ode", {**noda_authors, "ode_initial": "input"})]
+    if args.quick:  # a check that every figure is made: the NODA-as-published rows only
+        solver_variants = [v for v in solver_variants if v[0].startswith("ode_noda_authors")]
     plan = [("cpu", main_variants + solver_variants, cpu_reps)]
     if not args.quick:
         plan.append(("defaults", main_variants[:4], reps))
