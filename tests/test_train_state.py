@@ -111,3 +111,19 @@ def test_sweep_and_report_of_state_runs(tmp_path):
     assert (tmp_path / "out" / "curves.png").exists()
     runs = report.load_runs(root)
     assert {r.eval_every for r in runs} == {200}  # the state runs' mf_eval_every
+
+
+def test_a_failed_checkpoint_write_exits_1_and_resumes(tmp_path):
+    logdir = tmp_path / "run"
+    base = ["--configs", "defaults", "debug", "--task", "gym_inverted_pendulum", "--variant",
+            "td3", "--logdir", str(logdir)]
+    assert train(*base, "--steps", "200").returncode == 0
+    before = (logdir / "checkpoint.pt").read_bytes()
+    (logdir / "checkpoint.pt.tmp").mkdir()  # the next checkpoint write fails (EISDIR)
+    failed = train(*base, "--steps", "300")
+    assert failed.returncode == 1 and "Traceback" not in failed.stderr
+    assert "last checkpoint (env step 200) is intact" in failed.stderr
+    assert (logdir / "checkpoint.pt").read_bytes() == before
+    (logdir / "checkpoint.pt.tmp").rmdir()
+    resumed = train(*base, "--steps", "300")
+    assert resumed.returncode == 0 and "at env step 200" in resumed.stdout, resumed.stderr
