@@ -1,0 +1,102 @@
+"""The simulation study's data generators and command (dreamer/simdata.py, simstudy.py)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dreamer import simdata, simruns, simstudy
+
+
+def test_ideal_pendulum_conserves_energy_and_has_hnns_sampling():
+    rng = np.random.default_rng(0)
+    noisy, clean, dx, t = simdata.pendulum_trajectory(rng, noise_std=0.0)
+    assert len(t) == 45 and t[-1] == pytest.approx(3.0)
+    np.testing.assert_array_equal(noisy, clean)
+    energy = simdata.pendulum_hamiltonian(clean)
+    # HNN's solve_ivp call: rtol 1e-10 but scipy's default atol 1e-6 bounds the drift
+    assert np.ptp(energy) < 1e-4 * energy.mean()
+    radius = np.hypot(*clean[0])
+    assert 0.2 <= radius <= 2.0
+    np.testing.assert_allclose(dx, np.stack([2 * clean[:, 1], -2 * np.sin(clean[:, 0])], -1))
+
+
+def test_pendulum_dataset_noise_and_split():
+    data = simdata.pendulum_dataset(0, samples=8)
+    assert data["train_x"].shape == (4 * 45, 2) and data["test_x0"].shape == (4 * 44, 2)
+    np.testing.assert_array_equal(data["train_x0"][1:44], data["train_x1"][:43])
+    # noise 0.05 on q and p: the energy of noisy states is no longer constant
+    assert data["dt"] == pytest.approx(3 / 44)
+
+
+def test_pendulum_step_matches_gymnasium():
+    gym = pytest.importorskip("gymnasium")
+    env = gym.make("Pendulum-v1")
+    env.reset(seed=0)
+    theta, thdot = env.unwrapped.state
+    for u in (0.0, 1.5, -2.0, 0.0):
+        env.step(np.array([u], dtype=np.float32))
+        theta, thdot = simdata.pendulum_step(theta, thdot, u)
+        np.testing.assert_allclose(env.unwrapped.state, [theta, thdot], rtol=1e-5, atol=1e-5)
+
+
+def test_render_geometry():
+    down = simdata.render_pendulum(np.pi)  # hanging straight down: a vertical bar
+    assert down.shape == (14, 28) and 0.0 <= down.min() and down.max() <= 1.0
+    np.testing.assert_allclose(down, down[:, ::-1], atol=1e-12)  # left-right symmetric
+    assert down[:, 12:16].sum() > 0.99 * down.sum()  # 0.2 wide: ~2 of the 28 columns
+    np.testing.assert_allclose(simdata.render_pendulum(np.pi + 0.4),
+                               simdata.render_pendulum(np.pi - 0.4)[:, ::-1], atol=1e-12)
+    assert simdata.render_pendulum(0.0).sum() < down.sum() * 0.15  # upright: only the cap
+
+
+def test_pixel_dataset_pairs_consecutive_frames():
+    data = simdata.pixel_pendulum_dataset(0, trials=3, timesteps=10)
+    assert data["train_pixels"].shape[1] == 784 and data["test_pixels"].shape[1] == 784
+    n = len(data["train_pixels"]) + len(data["test_pixels"])
+    assert n == 3 * 8
+    x, xn = data["train_pixels"], data["train_next_pixels"]
+    np.testing.assert_array_equal(x[:, 392:], xn[:, :392])  # frame t is in both
+    t, tn = data["test_pixels"], data["test_next_pixels"]  # the first 4 pairs of trial 0
+    np.testing.assert_array_equal(t[1:4], tn[:3])
+
+
+def test_gym_transitions_are_consecutive():
+    pytest.importorskip("gymnasium")
+    data = simdata.gym_transitions("Hopper-v5", 60, seed=0)
+    assert data["obs"].shape == (60, 11) and data["action"].shape == (60, 3)
+    cont = data["cont"][:-1] > 0.5
+    np.testing.assert_array_equal(data["next_obs"][:-1][cont], data["obs"][1:][cont])
+    assert np.abs(data["action"]).max() <= 1.0
+
+
+def test_rerun_reuses_rows_and_reruns_on_changed_settings(tmp_path, monkeypatch):
+    args = ["pend", "--tiny", "--models", "ae", "hnn", "--seeds", "0", "1",
+            "--out", str(tmp_path / "out"), "--cache", str(tmp_path / "cache")]
+    assert simstudy.main(args) == 0
+    out = tmp_path / "out" / "tiny"
+    rows = sorted((out / "rows").glob("*.json"))
+    assert len(rows) == 4 and (out / "pend.md").exists() and (out / "pend.png").exists()
+    table = (out / "pend.md").read_text()
+    assert "| AE |" in table and "| HNN |" in table
+    calls = []
+    real = simruns.run_pendulum
+    monkeypatch.setattr(simruns, "run_pendulum", lambda *a, **k: calls.append(a) or real(*a, **k))
+    assert simstudy.main(args) == 0
+    assert calls == []  # every row reused
+    assert simstudy.main(args + ["--iters", "4"]) == 0
+    assert len(calls) == 4  # settings changed: rerun
+    assert json.loads(rows[0].read_text())["settings"].count('"iters": 4') == 1
+
+
+@pytest.mark.parametrize("experiment", ["pixels", "latent", "transfer"])
+def test_tiny_experiments_run(tmp_path, experiment):
+    if experiment != "pixels":
+        pytest.importorskip("gymnasium")
+    args = [experiment, "--tiny", "--seeds", "0", "--out", str(tmp_path), "--cache",
+            str(tmp_path / "cache")]
+    if experiment == "pixels":
+        args += ["--models", "noda", "hnn", "--iters", "4"]
+    assert simstudy.main(args) == 0
+    assert (tmp_path / "tiny" / f"{experiment}.png").exists()
