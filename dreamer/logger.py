@@ -50,6 +50,16 @@ def gif_bytes(video: np.ndarray, fps: int = 10) -> bytes:
         return buffer.getvalue()
 
 
+def progress_line(step: int, steps: int, rate: float, train_return: float,
+                  eval_return: float | None, updates: int) -> str:
+    """The trainers' console line: progress, env steps/s, returns, updates and the ETA."""
+    eta = (steps - step) / rate if rate > 0 else float("inf")
+    shown = "-" if eval_return is None else f"{eval_return:7.1f}"
+    return (f"step {step:>8d}/{steps} | {rate:6.1f} env steps/s | train return "
+            f"{train_return:7.1f} | eval return {shown} | updates {updates} | "
+            f"ETA {eta / 60:5.1f} min")
+
+
 class Logger:
     def __init__(self, logdir: pathlib.Path, step: int) -> None:
         self.logdir = pathlib.Path(logdir)

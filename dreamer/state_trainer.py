@@ -33,7 +33,7 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import resolve_device
-from dreamer.logger import Logger
+from dreamer.logger import Logger, progress_line
 from dreamer.transitions import TransitionReplay
 from envs import make_env
 
@@ -263,13 +263,9 @@ class StateTrainer:
         self.counters["last_log"] = self.step
 
     def print_progress(self, metrics: dict[str, float]) -> None:
-        rate = metrics["fps"]
-        eta = (self.config.steps - self.step) / rate if rate > 0 else float("inf")
-        ev = self._last_eval
-        print(f"step {self.step:>8d}/{self.config.steps} | {rate:6.1f} env steps/s | "
-              f"train return {metrics.get('train_return', float('nan')):7.1f} | eval return "
-              f"{'-' if ev is None else f'{ev:7.1f}'} | updates {self.counters['updates']} | "
-              f"ETA {eta / 60:5.1f} min", flush=True)
+        print(progress_line(self.step, self.config.steps, metrics["fps"],
+                            metrics.get("train_return", float("nan")), self._last_eval,
+                            self.counters["updates"]), flush=True)
 
     # -- checkpoints ----------------------------------------------------------------------
     def save(self) -> None:

@@ -20,7 +20,7 @@ from dreamer import config as configuration
 from dreamer.agent import Dreamer, resolve_device
 from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
-from dreamer.logger import Logger
+from dreamer.logger import Logger, progress_line
 from dreamer.replay import Replay
 from envs import make_env
 
@@ -224,10 +224,6 @@ class Trainer:
         self.counters["last_log"] = self.step
 
     def print_progress(self, metrics: dict[str, float]) -> None:
-        rate = metrics["fps"]
-        eta = (self.config.steps - self.step) / rate if rate > 0 else float("inf")
-        eval_return = self._last_eval
-        print(f"step {self.step:>8d}/{self.config.steps} | {rate:6.1f} env steps/s | "
-              f"train return {metrics.get('train_return', float('nan')):7.1f} | eval return "
-              f"{'-' if eval_return is None else f'{eval_return:7.1f}'} | updates "
-              f"{self.counters['updates']} | ETA {eta / 60:5.1f} min", flush=True)
+        print(progress_line(self.step, self.config.steps, metrics["fps"],
+                            metrics.get("train_return", float("nan")), self._last_eval,
+                            self.counters["updates"]), flush=True)
