@@ -44,12 +44,16 @@ def build_parser(blocks: dict, tasks: list[str]) -> argparse.ArgumentParser:
     return parser
 
 
-def check_resume(logdir: pathlib.Path, config: configuration.Config, allow: bool) -> None:
-    """Refuse to resume a run whose saved config differs in keys that matter."""
+def check_resume(logdir: pathlib.Path, config: configuration.Config, allow: bool,
+                 defaults: dict | None = None) -> None:
+    """Refuse to resume a run whose saved config differs in keys that matter. A key the
+    saved config lacks (added to configs.yaml since) counts as its default value there."""
     path = logdir / "config.yaml"
     if not path.exists():
         return
     saved = configuration.load(path)
+    for key, value in (defaults or {}).items():
+        saved.setdefault(key, value)
     differ = sorted(k for k in set(saved) | set(config)
                     if saved.get(k) != config.get(k) and k not in RESUMABLE_CHANGES)
     if differ and not allow:
@@ -85,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         check_task(config.task)
         logdir = pathlib.Path(args.logdir or f"runs/{config.task}_{config.variant}_s{config.seed}")
         check_logdir(logdir)
-        check_resume(logdir, config, args.allow_config_change)
+        check_resume(logdir, config, args.allow_config_change, blocks["defaults"])
         from dreamer.agents import make_trainer, trainer_module
         family = trainer_module(config.variant)  # Dreamer's trainer or the state trainer
         NonFiniteError = family.NonFiniteError

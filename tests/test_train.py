@@ -152,3 +152,20 @@ def test_a_bug_raising_value_error_is_not_hidden_as_an_input_error(tmp_path, mon
     monkeypatch.setattr(trainer, "Trainer", broken)
     with pytest.raises(ValueError, match="a bug"):
         entry.main(["--configs", "defaults", "debug", "--logdir", str(tmp_path / "run")])
+
+
+def test_a_run_saved_before_new_keys_were_added_resumes(tmp_path):
+    """Keys added to configs.yaml after a run was saved count as their defaults there."""
+    logdir = tmp_path / "run"
+    assert train("--configs", "defaults", "debug", "--steps", "200", "--logdir",
+                 str(logdir)).returncode == 0
+    from dreamer import config as configuration
+    path = logdir / "config.yaml"
+    saved = configuration.load(path)
+    del saved["eval_mode_samples"], saved["kernels"]  # as a run saved before they existed
+    configuration.save(configuration.Config(saved), path)
+    resumed = train("--configs", "defaults", "debug", "--steps", "400", "--logdir", str(logdir))
+    assert resumed.returncode == 0, resumed.stderr
+    changed = train("--configs", "defaults", "debug", "--steps", "400", "--logdir", str(logdir),
+                    "--eval_mode_samples", "7")
+    assert changed.returncode == 2 and "eval_mode_samples: 100 -> 7" in changed.stderr
