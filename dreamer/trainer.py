@@ -82,7 +82,12 @@ class Trainer:
                          "last_checkpoint": 0}
         saved = checkpoint.load(self.logdir / "checkpoint.pt")
         if saved is not None:
-            self.agent.load_training_state(saved["agent"])
+            try:
+                self.agent.load_training_state(saved["agent"])
+            except RuntimeError as error:  # saved by other network code
+                raise configuration.ConfigError(
+                    f"{self.logdir / 'checkpoint.pt'} does not fit this code's networks "
+                    f"({str(error).splitlines()[0]}); use another --logdir") from None
             self.counters.update(saved["counters"])
             checkpoint.restore_rngs(saved["rngs"], self.rng, self.envs())
         self.step = self.replay.total_steps * config.action_repeat
