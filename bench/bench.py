@@ -132,9 +132,9 @@ def update_steps(preset: str, variant: str, precision: str, overrides: dict[str,
 
     def nfe() -> float | None:
         """ODE function evaluations per RSSM step over one update (None for the GRU)."""
-        agent.world_model.rssm.cell.stats()
-        agent.update(batch)
-        return agent.world_model.rssm.cell.stats().get("ode_nfe")
+        agent.world_model.rssm.cell.stats()  # reset the counters
+        value = agent.update(batch).get("ode_nfe")  # update() reads and resets them
+        return None if value is None else float(value)
 
     return {"update": lambda: agent.update(batch), "world_model": world_model_step,
             "behavior": behavior_step, "nfe": nfe}
