@@ -22,19 +22,20 @@ def _load(path: str) -> Any:
     return getattr(importlib.import_module(module), name)
 
 
+def _trainer_path(variant: str) -> str:
+    """'module:Class' of the trainer that runs `variant`."""
+    return ("dreamer.state_trainer:StateTrainer" if variant in STATE_AGENTS
+            else "dreamer.trainer:Trainer")
+
+
 def trainer_module(variant: str) -> Any:
-    """The module whose `Trainer`-like class, `NonFiniteError` and `eval_rule` run `variant`."""
+    """The module whose trainer class and `eval_rule` run `variant`."""
     import importlib
-    return importlib.import_module("dreamer.state_trainer" if variant in STATE_AGENTS
-                                   else "dreamer.trainer")
+    return importlib.import_module(_trainer_path(variant).split(":")[0])
 
 
 def make_trainer(config: Any, logdir: Any) -> Any:
-    if config.variant in STATE_AGENTS:
-        from dreamer.state_trainer import StateTrainer
-        return StateTrainer(config, logdir)
-    from dreamer.trainer import Trainer
-    return Trainer(config, logdir)
+    return _load(_trainer_path(config.variant))(config, logdir)
 
 
 def make_agent(config: Any, obs_dim: int, action_dim: int, device: Any) -> Any:

@@ -30,22 +30,27 @@ def lambda_return(reward: torch.Tensor, value: torch.Tensor, discount: torch.Ten
     return torch.stack(returns[::-1], 0)
 
 
-def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State,
-                  horizon: int) -> tuple[State, torch.Tensor, torch.Tensor]:
+def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State, horizon: int
+                  ) -> tuple[State, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Roll the prior forward `horizon` steps from `start` [N, ...] with actions from the
     actor (on stop-gradient features, reparameterised).
 
-    Returns the imagined states [H, N, ...], the actions [H, N, A] and their
-    log-densities [H, N].
+    Returns the imagined states [H, N, ...], the actions [H, N, A], their log-densities
+    [H, N], and the actor's std (before tanh) at the start states [N, A], detached: a
+    diagnostic that costs no extra actor pass.
     """
-    states, actions, log_probs, state = [], [], [], start
+    states, actions, log_probs, state, start_std = [], [], [], start, None
     for _ in range(horizon):
-        action, log_prob = actor(RSSM.feat(state).detach()).rsample()
+        dist = actor(RSSM.feat(state).detach())
+        action, log_prob = dist.rsample()
+        if start_std is None:
+            start_std = dist.std.detach()
         state = rssm.img_step(state, action)
         states.append(state)
         actions.append(action)
         log_probs.append(log_prob)
-    return stack_states(states, dim=0), torch.stack(actions, 0), torch.stack(log_probs, 0)
+    return (stack_states(states, dim=0), torch.stack(actions, 0), torch.stack(log_probs, 0),
+            start_std)
 
 
 class ActorCritic(nn.Module):
@@ -68,7 +73,8 @@ class ActorCritic(nn.Module):
         actor too; take each loss's gradient only for its own network's parameters.
         """
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
-        imagined, actions, action_log_prob = imagine_ahead(rssm, self.actor, start, self.horizon)
+        imagined, actions, action_log_prob, start_std = imagine_ahead(rssm, self.actor, start,
+                                                                       self.horizon)
         feat = RSSM.feat(imagined)
         reward = reward_head(feat).float()
         value = self.value(feat).float()
@@ -80,11 +86,9 @@ class ActorCritic(nn.Module):
         entropy_bonus = self.objective.entropy_bonus(self.actor, RSSM.feat(start))
         actor_loss = -(traj_weight * weight * returns).mean() - entropy_bonus
         value_loss = (traj_weight * weight * 0.5 * (value[:-1] - returns.detach()).square()).mean()
-        with torch.no_grad():  # what a collapse would show first: std, saturation, values
-            actor_std = self.actor(RSSM.feat(start)).std.mean()
         metrics = {"actor_loss": actor_loss, "value_loss": value_loss,
                    "imag_return": returns.mean(), "imag_reward": reward.mean(),
                    "imag_value": value.mean(), "action_ent": -action_log_prob.mean(),
-                   "actor_std": actor_std,
+                   "actor_std": start_std.mean(),  # what a collapse shows first
                    "action_bound_frac": (actions.abs() > 0.99).float().mean()}
         return actor_loss, value_loss, {k: v.detach() for k, v in metrics.items()}

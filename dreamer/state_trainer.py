@@ -34,14 +34,11 @@ from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import resolve_device
 from dreamer.logger import Logger, progress_line
+from dreamer.trainer import NonFiniteError
 from dreamer.transitions import TransitionReplay
 from envs import make_env
 
 MODEL_VARIANTS = ("ae_sac", "noda_sac")
-
-
-class NonFiniteError(RuntimeError):
-    """An update phase had non-finite losses; the last checkpoint is intact."""
 
 
 def eval_rule(config: Any) -> str:

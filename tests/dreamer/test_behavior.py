@@ -2,6 +2,7 @@ import torch
 
 from dreamer.agent import Dreamer
 from dreamer.behavior import imagine_ahead, lambda_return
+from models import RSSM
 
 
 def test_lambda_return_hand_example():
@@ -27,10 +28,14 @@ def test_imagine_ahead_shapes(make_config):
     agent = Dreamer(config, 2, torch.device("cpu"))
     rssm = agent.world_model.rssm
     start = rssm.initial(6)
-    states, actions, log_probs = imagine_ahead(rssm, agent.behavior.actor, start, config.horizon)
+    states, actions, log_probs, start_std = imagine_ahead(rssm, agent.behavior.actor, start,
+                                                          config.horizon)
     assert states.deter.shape == (config.horizon, 6, config.deter)
     assert actions.shape == (config.horizon, 6, 2) and actions.abs().max() <= 1
     assert log_probs.shape == (config.horizon, 6)
+    # the diagnostic std is the actor's at the start states (init std 5 at initialisation)
+    torch.testing.assert_close(start_std, agent.behavior.actor(RSSM.feat(start)).std)
+    assert not start_std.requires_grad
 
 
 def test_actor_and_value_losses_reach_their_networks(make_config, batch_for):
