@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any, Sequence
+from typing import Sequence
 
 PRESETS = ("cpu", "defaults")
 PRECISIONS = {"fp32": "32", "bf16": "bf16"}

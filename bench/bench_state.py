@@ -28,7 +28,6 @@ import tempfile
 import time
 from typing import Any
 
-import numpy as np
 import torch
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -70,20 +70,29 @@ def load_random_state(state: np.random.RandomState, saved: dict[str, Any]) -> No
                      "has_gauss": saved["has_gauss"], "gauss": saved["gauss"]})
 
 
+def cuda_rngs() -> dict[str, Any]:
+    """{"cuda": every CUDA device's RNG state} when CUDA is up, else {}."""
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        return {"cuda": torch.cuda.get_rng_state_all()}
+    return {}
+
+
+def restore_cuda_rngs(saved: dict[str, Any]) -> None:
+    if "cuda" in saved and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(saved["cuda"])
+
+
 def capture_rngs(rng: np.random.Generator, envs: dict[str, Any]) -> dict[str, Any]:
     """torch's (CPU, and every CUDA device's when CUDA is up), the trainer's numpy
     Generator's and each env's task RNG."""
-    saved = {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state,
-             "envs": {name: random_state_dict(env.random_state()) for name, env in envs.items()}}
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
-        saved["cuda"] = torch.cuda.get_rng_state_all()
-    return saved
+    return {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state,
+            "envs": {name: random_state_dict(env.random_state()) for name, env in envs.items()},
+            **cuda_rngs()}
 
 
 def restore_rngs(saved: dict[str, Any], rng: np.random.Generator, envs: dict[str, Any]) -> None:
     torch.set_rng_state(saved["torch"])
-    if "cuda" in saved and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(saved["cuda"])
+    restore_cuda_rngs(saved)
     rng.bit_generator.state = saved["numpy"]
     for name, env in envs.items():
         load_random_state(env.random_state(), saved["envs"][name])

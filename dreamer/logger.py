@@ -13,6 +13,7 @@ import io
 import json
 import math
 import pathlib
+import time
 from typing import Any
 
 import warnings
@@ -58,6 +59,30 @@ def progress_line(step: int, steps: int, rate: float, train_return: float,
     return (f"step {step:>8d}/{steps} | {rate:6.1f} env steps/s | train return "
             f"{train_return:7.1f} | eval return {shown} | updates {updates} | "
             f"ETA {eta / 60:5.1f} min")
+
+
+class LoggedRun:
+    """What both trainers share once their state is loaded: the logger, the console line
+    and the envs whose RNGs a checkpoint holds. Expects `config`, `logdir`, `step`,
+    `counters`, `env` and `eval_env` on the instance."""
+
+    def start_logging(self, logger_step: int, resumed_from: int | None, eval_rule: str) -> None:
+        """Open the logger at `logger_step` (rows from there on are rewritten), log the
+        evaluation rule, and reset the console line's state."""
+        self.logger = Logger(self.logdir, logger_step)
+        self.logger.text("eval_action", eval_rule)
+        self.resumed_from = resumed_from
+        self._returns: dict[str, float] = {}  # last train episode and rates
+        self._last_eval: float | None = None  # for the console line
+        self._clock = (time.time(), self.step)
+
+    def envs(self) -> dict[str, Any]:
+        return {"train": self.env, "eval": self.eval_env}
+
+    def print_progress(self, metrics: dict[str, float]) -> None:
+        print(progress_line(self.step, self.config.steps, metrics["fps"],
+                            metrics.get("train_return", float("nan")), self._last_eval,
+                            self.counters["updates"]), flush=True)
 
 
 class Logger:

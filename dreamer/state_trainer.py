@@ -18,7 +18,8 @@ prediction error on the newest, not yet trained-on real transitions is logged
 Checkpoints (`checkpoint.pt`, atomic) are taken between episodes: networks, optimisers,
 the real replay, counters and every RNG (torch, numpy, the replays', the envs'), so a
 killed run resumes from its last checkpoint as if it had not stopped. The imagined replay
-is not saved: it is rebuilt, by one generation before the first update after a resume.
+is not saved: it is rebuilt by one generation right after the first (real-batch) update
+after a resume, before any imagined update.
 """
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import resolve_device
-from dreamer.logger import Logger, progress_line
+from dreamer.logger import LoggedRun
 from dreamer.trainer import NonFiniteError
 from dreamer.transitions import TransitionReplay
 from envs import make_env
@@ -46,7 +47,7 @@ def eval_rule(config: Any) -> str:
             else "deterministic: the actor's action, no noise")
 
 
-class StateTrainer:
+class StateTrainer(LoggedRun):
     """Owns the envs, the agent, the replays (and the simulator) of one run in `logdir`."""
 
     def __init__(self, config: Any, logdir: pathlib.Path) -> None:
@@ -84,18 +85,11 @@ class StateTrainer:
         if saved is not None:
             self.load(saved)
         # rows at the checkpoint's step were logged before it was saved: keep them
-        self.logger = Logger(self.logdir, self.step + 1 if saved is not None else 0)
-        self.logger.text("eval_action", eval_rule(config))
-        self.resumed_from = self.step if saved is not None else None
+        self.start_logging(self.step + 1 if saved is not None else 0,
+                           self.step if saved is not None else None, eval_rule(config))
         self.obs: np.ndarray | None = None  # None: the next step starts an episode
         self.episode = {"return": 0.0, "length": 0}
         self._pending: list[dict[str, torch.Tensor]] = []  # update metrics since the last log
-        self._returns: dict[str, float] = {}
-        self._last_eval: float | None = None
-        self._clock = (time.time(), self.step)
-
-    def envs(self) -> dict[str, Any]:
-        return {"train": self.env, "eval": self.eval_env}
 
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> None:
@@ -259,18 +253,14 @@ class StateTrainer:
         self._clock = (time.time(), self.step)
         self.counters["last_log"] = self.step
 
-    def print_progress(self, metrics: dict[str, float]) -> None:
-        print(progress_line(self.step, self.config.steps, metrics["fps"],
-                            metrics.get("train_return", float("nan")), self._last_eval,
-                            self.counters["updates"]), flush=True)
-
     # -- checkpoints ----------------------------------------------------------------------
     def save(self) -> None:
         counters = {**self.counters, "last_checkpoint": self.step}
         state = {"agent": self.agent.training_state(), "counters": counters, "step": self.step,
                  "replay": self.replay.state_dict(),
                  "rngs": {"torch": torch.get_rng_state(), "numpy": self.rng.bit_generator.state,
-                          "envs": {k: e.rng_state() for k, e in self.envs().items()}},
+                          "envs": {k: e.rng_state() for k, e in self.envs().items()},
+                          **checkpoint.cuda_rngs()},
                  "mid_episode": self.obs is not None}
         if self.model_based:
             state["simulator"] = self.simulator.state_dict()
@@ -285,6 +275,7 @@ class StateTrainer:
         self.step = int(saved["step"])
         self.replay.load_state_dict(saved["replay"])
         torch.set_rng_state(saved["rngs"]["torch"])
+        checkpoint.restore_cuda_rngs(saved["rngs"])
         self.rng.bit_generator.state = saved["rngs"]["numpy"]
         for name, env in self.envs().items():
             env.load_rng_state(saved["rngs"]["envs"][name])

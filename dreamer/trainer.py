@@ -18,9 +18,10 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import Dreamer, resolve_device
+from dreamer.world_model import preprocess
 from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
-from dreamer.logger import Logger, progress_line
+from dreamer.logger import LoggedRun
 from dreamer.replay import Replay
 from envs import make_env
 
@@ -53,6 +54,15 @@ def run_episode(env: Any, policy: Policy, render: bool = True) -> dict[str, np.n
             "reward": np.asarray(rewards, np.float32)}
 
 
+def return_to_go(reward: np.ndarray, gamma: float) -> np.ndarray:
+    """G_t = sum_k gamma^k reward[t + k] over the rest of the episode: reward [L] -> [L]."""
+    returns, last = np.zeros(len(reward), np.float64), 0.0
+    for t in reversed(range(len(reward))):
+        last = reward[t] + gamma * last
+        returns[t] = last
+    return returns
+
+
 def updates_due(config: Any, step: int) -> int:
     """Updates the schedule owes by env step `step`: pretrain after the prefill, then
     `train_steps` every `train_every` env steps."""
@@ -61,7 +71,7 @@ def updates_due(config: Any, step: int) -> int:
     return config.pretrain + (step - config.prefill) // config.train_every * config.train_steps
 
 
-class Trainer:
+class Trainer(LoggedRun):
     """Owns the envs, the agent, the replay and the logger of one run in `logdir`."""
 
     def __init__(self, config: Any, logdir: pathlib.Path) -> None:
@@ -91,15 +101,8 @@ class Trainer:
             self.counters.update(saved["counters"])
             checkpoint.restore_rngs(saved["rngs"], self.rng, self.envs())
         self.step = self.replay.total_steps * config.action_repeat
-        self.logger = Logger(self.logdir, self.step)
-        self.logger.text("eval_action", eval_rule(config))
-        self.resumed_from = self.step if saved is not None or self.step else None
-        self._returns: dict[str, float] = {}  # last train episode and collection rate
-        self._last_eval: float | None = None  # for the console line
-        self._clock = (time.time(), self.step)
-
-    def envs(self) -> dict[str, Any]:
-        return {"train": self.env, "eval": self.eval_env}
+        self.start_logging(self.step, self.step if saved is not None or self.step else None,
+                           eval_rule(config))
 
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> None:
@@ -137,7 +140,7 @@ class Trainer:
     def train_phase(self) -> None:
         """Run the updates the schedule owes now; log their mean metrics at this step."""
         start, metrics = time.time(), []
-        fresh = (self.fresh_model_losses()
+        fresh = ({**self.fresh_model_losses(), **self.value_against_returns()}
                  if self.counters["updates"] < updates_due(self.config, self.step) else {})
         while self.counters["updates"] < updates_due(self.config, self.step):
             metrics.append(self.agent.update(self.sample_batch()))
@@ -169,6 +172,33 @@ class Trainer:
             _, _, metrics = self.agent.world_model.loss(batch)
         return {f"fresh_{name}": float(metrics[name])
                 for name in ("image_loss", "reward_loss", "kl")}
+
+    @torch.no_grad()
+    def value_against_returns(self, context: int = 5) -> dict[str, float]:
+        """The value net on the newest episode's posterior states against the discounted
+        return that episode really got from there (`value_mc_*` in the logs): a growing
+        positive gap is value over-estimation. States whose remaining horizon leaves more
+        than 5% of the return's weight unseen (gamma^(L - t) > 0.05) and the first
+        `context` (the filter's warm-up) are left out."""
+        config = self.config
+        episode = self.replay.episodes[-1]
+        # states 1..L with the rewards they came with: a state's own reward counts in its
+        # value, as in imagination's lambda-return (value[t] ~ reward[t] + gamma value[t + 1])
+        reward = episode["reward"][1:]
+        gamma, length = float(config.gamma), len(reward)
+        last = length - int(np.ceil(np.log(0.05) / np.log(gamma))) if gamma < 1 else length
+        if last <= context:
+            return {}
+        batch = {k: torch.from_numpy(v[None]).to(self.device) for k, v in episode.items()}
+        model = self.agent.world_model
+        with self.agent.autocast():
+            post, _ = model.rssm.observe(model.encoder(preprocess(batch["image"])),
+                                         batch["action"])
+            value = self.agent.behavior.value(model.rssm.feat(post)).float()[0, 1:]
+        value = value[context:last].cpu().numpy()
+        returns = return_to_go(reward, gamma)[context:last]
+        return {"value_mc_bias": float(np.mean(value - returns)),
+                "value_mc_return": float(np.mean(returns))}
 
     def sample_batch(self) -> dict[str, torch.Tensor]:
         config = self.config
@@ -227,8 +257,3 @@ class Trainer:
         self.print_progress(metrics)
         self._clock = (time.time(), self.step)
         self.counters["last_log"] = self.step
-
-    def print_progress(self, metrics: dict[str, float]) -> None:
-        print(progress_line(self.step, self.config.steps, metrics["fps"],
-                            metrics.get("train_return", float("nan")), self._last_eval,
-                            self.counters["updates"]), flush=True)

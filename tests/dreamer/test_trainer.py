@@ -7,7 +7,9 @@ import torch
 from dreamer import checkpoint
 from dreamer.config import compose
 from dreamer.logger import read_metrics
-from dreamer.trainer import NonFiniteError, Trainer, updates_due
+import numpy as np
+
+from dreamer.trainer import NonFiniteError, Trainer, return_to_go, updates_due
 
 
 def config_for(**overrides):
@@ -17,6 +19,27 @@ def config_for(**overrides):
 def test_updates_due_schedule():
     config = config_for(prefill=200, pretrain=5, train_every=100, train_steps=3)
     assert [updates_due(config, s) for s in (0, 199, 200, 299, 300, 450)] == [0, 0, 5, 5, 8, 11]
+
+
+def test_return_to_go_hand_example():
+    np.testing.assert_allclose(return_to_go(np.array([1.0, 0.0, 2.0]), 0.5),
+                               [1.0 + 0.25 * 2.0, 1.0, 2.0])
+
+
+def test_value_against_returns_uses_the_newest_episode(tmp_path):
+    """value_mc_return is the mean discounted return-to-go of the newest episode's states
+    that see at least 95% of their return's weight (gamma 0.9: 29 steps), after 5 warm-up
+    steps; value_mc_bias is the value net's mean minus that."""
+    trainer = Trainer(config_for(steps=200, gamma=0.9), tmp_path / "run")
+    trainer.run()
+    metrics = trainer.value_against_returns()
+    reward = trainer.replay.episodes[-1]["reward"][1:]
+    length = len(reward)  # 100 agent steps in the debug preset
+    expected = return_to_go(reward, 0.9)[5:length - 29].mean()
+    assert metrics["value_mc_return"] == pytest.approx(expected)
+    assert np.isfinite(metrics["value_mc_bias"])
+    rows = [r for r in read_metrics(tmp_path / "run" / "metrics.jsonl") if "value_mc_bias" in r]
+    assert rows  # logged at the training phases
 
 
 def test_resume_gives_the_same_losses_as_an_uninterrupted_run(tmp_path):
