@@ -7,6 +7,8 @@
 Each run lives in `<root>/<task>/<variant>/s<seed>`. A run whose `done.json` says it reached
 the requested steps is skipped; any other is started, and resumes from its checkpoint if it
 has one. Local runs share the machine's cores evenly (OMP_NUM_THREADS = cores / jobs).
+Any other `--key value` is a config override passed to every run (e.g. `--eval_episodes 10
+--precision 32`); overrides and variants are checked before any run starts.
 """
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from typing import Sequence
+
+from dreamer import config as configuration
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -81,7 +85,7 @@ def launch_ray(jobs: list[tuple[Run, list[str]]], address: str | None, cpus: flo
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", required=True)
-    parser.add_argument("--variants", nargs="+", required=True)
+    parser.add_argument("--variants", nargs="+", required=True, choices=configuration.VARIANTS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--steps", type=int, required=True, help="env steps per run")
     parser.add_argument("--configs", nargs="+", default=["defaults"])
@@ -92,6 +96,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cpus-per-run", type=float, default=1.0)
     parser.add_argument("--gpus-per-run", type=float, default=0.0, help="ray: may be a fraction")
     args, extra = parser.parse_known_args(argv)
+    try:  # the runs would refuse them one by one: say it once, before any starts
+        configuration.parse_overrides(extra, configuration.load_blocks()["defaults"])
+    except configuration.ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     runs = plan(args.root, args.tasks, args.variants, args.seeds)
     todo = [(run, run.command(args.configs, args.steps, extra)) for run in runs
             if not is_finished(run, args.steps)]

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from dreamer import sweep
 from dreamer.replay import Replay
 
@@ -16,6 +18,17 @@ def test_plan_and_skip_logic(tmp_path):
     assert sweep.is_finished(run, 100)
     command = run.command(["defaults", "debug"], 100, ["--eval_episodes", "1"])
     assert command[-2:] == ["--eval_episodes", "1"] and "--logdir" in command
+
+
+def test_bad_override_or_variant_is_refused_before_any_run(tmp_path, capsys):
+    args = ["--tasks", "dmc_cartpole_balance", "--steps", "200", "--root", str(tmp_path)]
+    assert sweep.main([*args, "--variants", "gru", "--eval_episode", "10"]) == 2
+    assert "unknown config key --eval_episode" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # argparse's choices: exit 2, names allowed
+        sweep.main([*args, "--variants", "lstm"])
+    assert exit_.value.code == 2
+    assert "invalid choice: 'lstm'" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # nothing written
 
 
 def tiny_sweep(root, backend_args):
