@@ -18,11 +18,11 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import Dreamer, resolve_device
-from dreamer.world_model import preprocess
 from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
 from dreamer.logger import LoggedRun
 from dreamer.replay import Replay
+from dreamer.world_model import preprocess
 from envs import make_env
 
 Policy = Callable[[np.ndarray, Any], tuple[np.ndarray, Any]]
