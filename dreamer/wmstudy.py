@@ -111,8 +111,9 @@ def baseline_errors(train: list[dict], windows: dict[str, torch.Tensor]) -> dict
 def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int,
                       device: torch.device, action_dim: int, init: WorldModel | None = None,
                       parts: Sequence[str] = (), probe: Callable[[WorldModel, int], None] | None = None,
-                      probe_every: int = 0) -> tuple[WorldModel, float]:
-    """Train a fresh world model (optionally starting `parts` from `init`) for `updates`."""
+                      probe_every: int = 0, label: str = "") -> tuple[WorldModel, float]:
+    """Train a fresh world model (optionally starting `parts` from `init`) for `updates`;
+    with a `label`, print the loss and the elapsed time ten times along the way."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = WorldModel(config, action_dim).to(device)
@@ -133,6 +134,9 @@ def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         optimizer.step()
+        if label and (update + 1) % max(1, updates // 10) == 0:
+            print(f"{label}: update {update + 1}/{updates}, loss {float(loss.detach()):.4g}, "
+                  f"{time.perf_counter() - start:.0f} s", flush=True)
     if probe:
         probe(model, updates)
     return model, time.perf_counter() - start
@@ -225,7 +229,8 @@ def sweep_rows(args: argparse.Namespace, device: torch.device) -> list[dict]:
                     if path.exists() and json.loads(path.read_text())["settings"] == settings:
                         continue
                     model, seconds = train_world_model(config, train[:count], args.updates, seed,
-                                                       device, action_dim)
+                                                       device, action_dim,
+                                                       label=f"{cell} N={count} seed={seed}")
                     row = {"task": args.task, "cell": cell, "latent": model.rssm.deter_size,
                            "train_episodes": count, "seed": seed, **evaluate(model, windows),
                            "params": sum(p.numel() for p in model.parameters()),
