@@ -44,3 +44,18 @@ def test_ab_table_is_the_median_over_rounds():
 def test_ab_refuses_a_folder_that_is_not_a_checkout(tmp_path, capsys):
     assert ab.main(["--before", str(tmp_path), "--after", "."]) == 2
     assert "is not a checkout of this project" in capsys.readouterr().err
+
+
+def test_ab_runs_both_checkouts_end_to_end(tmp_path, capsys):
+    """One round of the cpu preset, this checkout against itself: a table row per setting."""
+    root = pathlib.Path(__file__).resolve().parents[2]
+    out = tmp_path / "ab.json"
+    assert ab.main(["--before", str(root), "--after", str(root), "--rounds", "1",
+                    "--updates", "1", "--presets", "cpu", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    for variant in ("gru", "ode"):
+        for precision in ("fp32", "bf16"):
+            assert f"| cpu | {variant} | {precision} |" in text
+    times = json.loads(out.read_text())
+    assert len(times["before"]) == len(times["after"]) == 1
+    assert all(seconds > 0 for seconds in times["after"][0].values())
