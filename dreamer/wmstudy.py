@@ -5,6 +5,7 @@
     ... --deter 16 32 64 128 200          # latent-size sweep (ode_hamiltonian: --dof K ...)
     ... --transfer-from dmc_cartpole_balance --task dmc_cartpole_swingup   # transfer
     ... --batch_size 8                    # any other config key, as in train.py
+    python -m dreamer.wmstudy --merge results/wm/a results/wm/b:ode+noda_authors --out results/wm/all
 
 Only the world model (encoder, RSSM with the chosen cell, decoder, reward head) is trained,
 for `--updates` updates on the first N training episodes. It is evaluated on a test split
@@ -288,7 +289,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cache", type=pathlib.Path, default=pathlib.Path("data/wm_cache"))
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/wm"))
     parser.add_argument("--device", default="auto")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="DIR[:LABEL]",
+                        help="one table and plots in --out from these study folders' rows")
     args, rest = parser.parse_known_args(argv)
+    if args.merge:
+        try:
+            rows = merged_rows(args.merge)
+        except configuration.ConfigError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        report(rows, args.out, str(rows[0].get("task", args.task)))
+        return 0
     try:
         args.overrides = configuration.parse_overrides(rest, configuration.load_blocks()["defaults"])
         device = resolve_device(args.device)
@@ -309,21 +320,63 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(write_markdown([r for r in rows if r["update"] == args.updates], ["cell", "start"],
                              args.out / "transfer.md"))
         return 0
-    rows = sweep_rows(args, device)
-    write_csv(rows, args.out / "results.csv")
+    report(sweep_rows(args, device), args.out, args.task)
+    return 0
+
+
+def report(rows: list[dict], out: pathlib.Path, task: str) -> None:
+    """results.csv, results.md (printed) and the plots of a study's rows into `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "results.csv")
     group = ["cell", "latent", "train_episodes"]
-    print(write_markdown(rows, group, args.out / "results.md"))
-    plot_lines(rows, "train_episodes", "mse_h15", "cell", args.out / "error_vs_data.png",
-               f"{args.task}: open-loop MSE at h=15 vs training episodes")
+    print(write_markdown(rows, group, out / "results.md"))
+    plot_lines(rows, "train_episodes", "mse_h15", "cell", out / "error_vs_data.png",
+               f"{task}: open-loop MSE at h=15 vs training episodes")
+    largest = max(r["train_episodes"] for r in rows)
     horizon_rows = [{"cell": r["cell"], "seed": r["seed"], "horizon": h, "mse": r[f"mse_h{h}"]}
-                    for r in rows if r["train_episodes"] == max(args.train_episodes) for h in HORIZONS]
-    plot_lines(horizon_rows, "horizon", "mse", "cell", args.out / "error_vs_horizon.png",
-               f"{args.task}: open-loop MSE vs horizon ({max(args.train_episodes)} episodes)")
+                    for r in rows if r["train_episodes"] == largest for h in HORIZONS]
+    plot_lines(horizon_rows, "horizon", "mse", "cell", out / "error_vs_horizon.png",
+               f"{task}: open-loop MSE vs horizon ({largest} episodes)")
     model_rows = [r for r in rows if r["cell"] not in BASELINES]
     if len({r["latent"] for r in model_rows}) > 1:
-        plot_lines(model_rows, "latent", "mse_h15", "cell", args.out / "error_vs_latent.png",
-                   f"{args.task}: open-loop MSE at h=15 vs latent size")
-    return 0
+        plot_lines(model_rows, "latent", "mse_h15", "cell", out / "error_vs_latent.png",
+                   f"{task}: open-loop MSE at h=15 vs latent size")
+
+
+def _number(text: str) -> Any:
+    """A CSV cell back as int, float or str."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def merged_rows(specs: Sequence[str]) -> list[dict]:
+    """The rows of several study folders as one study: each spec is DIR or DIR:LABEL, and
+    with a LABEL the folder's model rows are named LABEL (two settings of one cell, e.g.
+    `ode` with and without `noda_authors`, get their own lines). Every folder must hold rows
+    of one setting; the baselines (the same for a task and N) come from the first folder's
+    results.csv."""
+    rows: list[dict] = []
+    baselines: list[dict] = []
+    for index, spec in enumerate(specs):
+        name, _, label = spec.partition(":")
+        folder = pathlib.Path(name)
+        saved = [json.loads(p.read_text()) for p in sorted((folder / "rows").glob("*.json"))]
+        if not saved:
+            raise configuration.ConfigError(f"--merge {spec}: no study rows in {folder / 'rows'}")
+        if len({row["settings"] for row in saved}) > 1:
+            raise configuration.ConfigError(f"--merge {spec}: {folder / 'rows'} holds rows of "
+                                            "several settings; give each setting its own --out")
+        rows += [{**{k: v for k, v in row.items() if k != "settings"},
+                  "cell": label or row["cell"]} for row in saved]
+        if index == 0 and (folder / "results.csv").exists():
+            with open(folder / "results.csv", newline="") as file:
+                baselines = [{k: _number(v) for k, v in row.items()}
+                             for row in csv.DictReader(file) if row["cell"] in BASELINES]
+    return rows + baselines
 
 
 if __name__ == "__main__":

@@ -124,3 +124,43 @@ def test_transfer_starts_the_named_parts_from_the_source_model(episode_for):
     assert cell and all(torch.equal(start[k], reference[k]) for k in cell)
     encoder = [k for k in reference if k.startswith("encoder.")]
     assert not any(torch.equal(start[k], reference[k]) for k in encoder)  # from scratch
+
+
+def fake_study(folder, cell, settings, seeds=(0, 1), error=1e-3):
+    (folder / "rows").mkdir(parents=True)
+    for seed in seeds:
+        row = {"task": "dmc_pendulum_swingup", "cell": cell, "latent": 100,
+               "train_episodes": 5, "seed": seed, "mse_h1": error, "mse_h5": error,
+               "mse_h15": error * (1 + seed), "mse_h45": error, "reward_mse": 0.0, "kl": 1.0,
+               "params": 10, "train_seconds": 1.0, "settings": settings}
+        (folder / "rows" / f"{cell}_s{seed}.json").write_text(json.dumps(row))
+
+
+def test_merge_names_each_setting_and_keeps_the_baselines(tmp_path, capsys):
+    fake_study(tmp_path / "plain", "ode", "a")
+    baseline = {"task": "dmc_pendulum_swingup", "cell": "mean_image", "latent": 0,
+                "train_episodes": 5, "seed": 0, "mse_h1": 5e-4, "mse_h5": 5e-4,
+                "mse_h15": 5e-4, "mse_h45": 5e-4, "reward_mse": 0.0, "kl": float("nan"),
+                "params": 0, "train_seconds": 0.0}
+    wmstudy.write_csv([baseline], tmp_path / "plain" / "results.csv")
+    fake_study(tmp_path / "authors", "ode", "b", error=2e-3)
+    out = tmp_path / "all"
+    assert wmstudy.main(["--merge", str(tmp_path / "plain"),
+                         f"{tmp_path / 'authors'}:ode+noda_authors", "--out", str(out)]) == 0
+    lines = (out / "results.md").read_text().splitlines()
+    cells = [line.split("|")[1].strip() for line in lines[2:]]
+    assert cells == ["ode", "ode+noda_authors", "mean_image"]  # models, then baselines
+    assert "| 2 | 0.001 ± 0 " in lines[2] and "| 2 | 0.002 ± 0 " in lines[3]  # 2 seeds each
+    assert (out / "error_vs_data.png").exists()
+
+
+def test_merge_refuses_empty_or_mixed_folders(tmp_path, capsys):
+    fake_study(tmp_path / "mixed", "ode", "a", seeds=(0,))
+    fake_study(tmp_path / "other", "gru", "b", seeds=(0,))
+    for path in (tmp_path / "other" / "rows").glob("*.json"):
+        path.rename(tmp_path / "mixed" / "rows" / path.name)
+    assert wmstudy.main(["--merge", str(tmp_path / "mixed"), "--out", str(tmp_path / "o")]) == 2
+    assert "several settings" in capsys.readouterr().err
+    assert wmstudy.main(["--merge", str(tmp_path / "none"), "--out", str(tmp_path / "o")]) == 2
+    assert "no study rows" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
