@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 import statistics
 import subprocess
@@ -69,7 +68,7 @@ def run_checkout(root: pathlib.Path, updates: int, presets: Sequence[str]) -> di
         code = (f"import sys; sys.path.insert(0, {str(root)!r}); sys.path.insert(1, "
                 f"{str(pathlib.Path(__file__).resolve().parent)!r}); import ab; "
                 f"ab.worker({updates}, __import__('pathlib').Path({str(out)!r}), {list(presets)!r})")
-        result = subprocess.run([sys.executable, "-c", code], cwd=root, env=os.environ.copy(),
+        result = subprocess.run([sys.executable, "-c", code], cwd=root,
                                 capture_output=True, text=True)
         if result.returncode != 0:
             raise RuntimeError(f"{root}: {result.stderr.strip().splitlines()[-1]}")
