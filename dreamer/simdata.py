@@ -145,6 +145,13 @@ def angle_from_bottom(theta: float) -> float:
 
 
 # MuJoCo random-policy transitions ----------------------------------------------------------
+# Named slices of a task's observation, for per-group errors. Ant-v5: 13 joint positions
+# (without x, y), 14 velocities, then 78 clipped contact forces (13 bodies x 6).
+FEATURE_GROUPS: dict[str, dict[str, slice]] = {
+    "Ant-v5": {"positions and velocities (27)": slice(0, 27), "contact forces (78)": slice(27, 105)},
+}
+
+
 def gym_transitions(task: str, steps: int, seed: int) -> dict[str, np.ndarray]:
     """`steps` random-policy transitions of a Gymnasium task: obs [N, O], action [N, A],
     reward [N], next_obs [N, O], cont [N] (1.0 where row t + 1 is the next step of the same

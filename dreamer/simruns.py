@@ -11,7 +11,8 @@ Each `run_*` returns a row: {"params", "final", "curve": [[iteration, test loss]
   AE / NODA-H with next-frame MSE + autoencoder MSE + the same canonical-coordinate loss
   (the second latent is supervised as the velocity, w_next - w: our reading of "decode the
   output of h as the velocity prediction ... as a weak supervision").
-- latent (c): NODA's next-state MSE on normalised states of the 20k test transitions.
+- latent (c): NODA's next-state MSE on normalised states of the 20k test transitions, and
+  the same per state feature at the end (`final_features`, [obs_dim]).
 - transfer (d): two-step next-state MSE (normalised), after pre-training on one step.
 """
 from __future__ import annotations
@@ -170,6 +171,17 @@ def sim_test_error(sim: StateSimulator, d: dict[str, torch.Tensor], idx: torch.T
     return total / len(idx)
 
 
+@torch.no_grad()
+def sim_feature_errors(sim: StateSimulator, d: dict[str, torch.Tensor], chunk: int = 5000) -> list[float]:
+    """Normalised one-step next-state squared error of each state feature, averaged over all
+    rows of d: [obs_dim] (its mean is `sim_test_error(..., k=1)`)."""
+    total = torch.zeros(d["obs"].shape[1], dtype=torch.float64)
+    for i in range(0, len(d["obs"]), chunk):
+        _, s2_pred, _, _ = sim.predict(sim.normalize(d["obs"][i:i + chunk]), d["action"][i:i + chunk])
+        total += (s2_pred - sim.normalize(d["next_obs"][i:i + chunk])).square().sum(0).double()
+    return (total / len(d["obs"])).tolist()
+
+
 def run_latent(latent: int, seed: int, train: dict[str, np.ndarray], test: dict[str, np.ndarray],
                setting: dict[str, Any], transition: str = "ode") -> dict[str, Any]:
     """(c): NODA with latent size 2K = `latent` on one-step transitions; its test error."""
@@ -184,7 +196,7 @@ def run_latent(latent: int, seed: int, train: dict[str, np.ndarray], test: dict[
                        len(d["obs"]), setting["iters"], setting["batch"], setting["lr"],
                        lambda: sim_test_error(sim, td, all_test, 1), setting["eval_every"], g)
     return {"params": parameter_count(sim), "final": curve[-1][1], "curve": curve,
-            "seconds": time.perf_counter() - start}
+            "seconds": time.perf_counter() - start, "final_features": sim_feature_errors(sim, td)}
 
 
 TRANSFER_PARTS = {"scratch": (), "all": ("encoder", "decoder", "reward_head", "transition"),

@@ -155,8 +155,10 @@ def summarise(rows: list[dict]) -> dict[str, dict[str, Any]]:
         length = min(len(r["curve"]) for r in group)
         curves = np.array([r["curve"][:length] for r in group])  # [S, I, 2]
         clean = [r["final_clean"] for r in group if "final_clean" in r]
+        features = [r["final_features"] for r in group if "final_features" in r]
         out[label] = {"params": group[0]["params"], "seeds": [r["seed"] for r in group],
                       "clean": (np.mean(clean), np.std(clean)) if clean else None,
+                      "features": np.mean(features, 0) if len(features) == len(group) else None,
                       "mean": finals.mean(), "std": finals.std(), "seconds": np.mean(
                           [r["seconds"] for r in group]),
                       "x": curves[0, :, 0], "curve_mean": curves[:, :, 1].mean(0),
@@ -179,10 +181,27 @@ def write_table(experiment: str, summary: dict[str, dict], setting: dict, path: 
         lines.append(f"| {NAMES.get(label, label)} | {s['params']} | {s['mean']:.3e} ± "
                      f"{s['std']:.1e} | {extra}{s['curve_mean'].min():.3e} | "
                      f"{s['seconds']:.0f} | {' '.join(map(str, s['seeds']))} |")
+    lines += feature_table(summary, simdata.FEATURE_GROUPS.get(setting.get("task", ""), {}))
     lines += ["", f"Paper: {PAPER_CLAIMS[experiment]}", ""]
     text = "\n".join(lines)
     atomic_write(path, text)
     return text
+
+
+def feature_table(summary: dict[str, dict], groups: dict[str, slice]) -> list[str]:
+    """Markdown lines: the final error per feature group (mean over features and seeds), for
+    the labels whose rows all have `final_features`; none if the task has no groups."""
+    labels = [label for label, s in summary.items() if s["features"] is not None]
+    if not groups or not labels:
+        return []
+    lines = ["", "Final test error per feature group (normalised MSE, mean over the group's "
+             "features and the seeds):", "",
+             "| label | " + " | ".join(groups) + " |", "|---|" + "---|" * len(groups)]
+    for label in labels:
+        f = summary[label]["features"]
+        lines.append(f"| {NAMES.get(label, label)} | "
+                     + " | ".join(f"{f[part].mean():.3e}" for part in groups.values()) + " |")
+    return lines
 
 
 def plot(experiment: str, summary: dict[str, dict], path: pathlib.Path) -> None:

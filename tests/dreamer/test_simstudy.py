@@ -100,3 +100,38 @@ def test_tiny_experiments_run(tmp_path, experiment):
         args += ["--models", "noda", "hnn", "--iters", "4"]
     assert simstudy.main(args) == 0
     assert (tmp_path / "tiny" / f"{experiment}.png").exists()
+
+
+def test_feature_errors_average_to_the_test_error():
+    import torch
+    g = torch.Generator().manual_seed(0)
+    n, obs, act = 40, 5, 2
+    data = {"obs": torch.randn(n, obs, generator=g), "action": torch.rand(n, act, generator=g),
+            "reward": torch.randn(n, generator=g), "next_obs": torch.randn(n, obs, generator=g)}
+    setting = dict(hidden=8, layers=3, method="rk4", tol=1e-3)
+    sim = simruns.make_state_sim(obs, act, 4, setting)
+    sim.update_normalizer(data["obs"])
+    features = simruns.sim_feature_errors(sim, data, chunk=16)  # chunks of unequal size
+    assert len(features) == obs and min(features) > 0
+    total = simruns.sim_test_error(sim, data, torch.arange(n), 1)
+    assert np.mean(features) == pytest.approx(total, rel=1e-5)
+
+
+def test_feature_table_splits_the_error_by_group():
+    summary = {"8": {"features": np.array([1.0, 1.0, 4.0, 6.0])},
+               "40": {"features": None}}  # a row saved without per-feature errors: left out
+    groups = {"a (2)": slice(0, 2), "b (2)": slice(2, 4)}
+    lines = simstudy.feature_table(summary, groups)
+    assert "| label | a (2) | b (2) |" in lines
+    assert "| 8 | 1.000e+00 | 5.000e+00 |" in lines
+    assert not any(line.startswith("| 40 ") for line in lines)
+    assert simstudy.feature_table(summary, {}) == []
+
+
+def test_ant_feature_groups_cover_its_observation():
+    gym = pytest.importorskip("gymnasium")
+    env = gym.make("Ant-v5")
+    dim = env.observation_space.shape[0]
+    env.close()
+    covered = [i for part in simdata.FEATURE_GROUPS["Ant-v5"].values() for i in range(dim)[part]]
+    assert covered == list(range(dim))
