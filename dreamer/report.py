@@ -4,7 +4,9 @@
 
 Reads every run folder below the root (one with `config.yaml` and `metrics.jsonl`), takes
 each run's evaluation at `--step` (the last one at or before it, within one `eval_every`),
-and writes `table.md`, `table.csv` and `curves.png` to `--out`. std is over seeds (ddof 0).
+and writes `table.md`, `table.csv`, `holds.md` and `curves.png` to `--out`. std is over
+seeds (ddof 0). `holds.md` is issue #18's criterion per run: does the mean of its last three
+evaluations (up to `--step`) reach `--hold` (0.8) of its best evaluation?
 The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers.
 Runs of the state variants on gym_* tasks (the paper's model-free half) get a second table
 in `table.md` in the paper's layout (TD3, SAC, AE-SAC, NODA-SAC x InvertedPendulum,
@@ -150,6 +152,35 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
     return text
 
 
+def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
+    """Markdown: per run, its best evaluation up to `step`, the mean of its last three, their
+    ratio and whether the ratio is at least `hold` (runs with fewer than 3 evals: listed, no
+    verdict). A run whose best is <= 0 has no meaningful ratio and gets no verdict."""
+    lines = [f"Does learning hold? Mean of the last three evaluations (up to {step:,} env steps) "
+             f"against the run's best; holds if the ratio is >= {hold:g}", "",
+             "| task | variant | seed | evals | best (at step) | last three: mean | ratio | holds |",
+             "|---|---|---|---|---|---|---|---|"]
+    held = total = 0
+    for run in sorted(runs, key=lambda r: (r.task, r.variant, r.seed)):
+        keep = run.steps <= step
+        steps, returns = run.steps[keep], run.returns[keep]
+        if not len(returns):
+            continue
+        best = int(np.argmax(returns))
+        head = (f"| {run.task} | {run.variant} | {run.seed} | {len(returns)} | "
+                f"{returns[best]:.1f} ({int(steps[best]):,}) | ")
+        if len(returns) < 3 or returns[best] <= 0:
+            lines.append(head + "– | – | – |")
+            continue
+        last = float(returns[-3:].mean())
+        ratio = last / float(returns[best])
+        total += 1
+        held += ratio >= hold
+        lines.append(head + f"{last:.1f} | {ratio:.2f} | {'yes' if ratio >= hold else '**no**'} |")
+    lines += ["", f"{held} of {total} runs with a verdict hold."]
+    return "\n".join(lines) + "\n"
+
+
 def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
     """One panel per task, one line per variant: mean over the seeds that reached each step,
     with a std band; solid while all seeds are in, dotted (n in the legend) after."""
@@ -204,7 +235,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
     parser.add_argument("--step", type=int, default=None,
                         help="env step of the table (default: the largest evaluated step)")
+    parser.add_argument("--hold", type=float, default=0.8,
+                        help="holds.md: the fraction of its best a run's last three evals must reach")
     args = parser.parse_args(argv)
+    if not 0.0 < args.hold <= 1.0:
+        parser.error(f"--hold {args.hold}: must be in (0, 1]")
     runs = load_runs(args.root)
     if not runs:
         print(f"error: no runs (config.yaml + metrics.jsonl) under {args.root}", file=sys.stderr)
@@ -213,6 +248,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     table, left_out = summarise(runs, step)
     args.out.mkdir(parents=True, exist_ok=True)
     print(write_tables(table, step, args.out))
+    holds = holds_table(runs, step, args.hold)
+    (args.out / "holds.md").write_text(holds)
+    print(holds)
     print(f"curves: {plot_curves(runs, args.out)}")
     for line in left_out:
         print(f"left out: {line}")

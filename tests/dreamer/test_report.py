@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from dreamer import config as configuration
@@ -57,3 +58,29 @@ def test_paper_reference_values_are_kept_as_data():
     assert values[("dmc_walker_walk", "ode")] == (764.9, 146.9)
     assert values[("dmc_hopper_stand", "gru")] == (198.0, 254.3)
     assert len(values) == 12
+
+
+def test_holds_table_applies_the_last_three_against_best_rule(tmp_path):
+    make_run(tmp_path, "dmc_cartpole_swingup", "gru", 0, [50, 200, 180, 170, 160])  # 170 / 200
+    make_run(tmp_path, "dmc_cartpole_swingup", "gru", 1, [80, 200, 140, 50, 60])    # 83.3 / 200
+    make_run(tmp_path, "dmc_cartpole_swingup", "ode", 0, [10, 20])                  # too short
+    runs = report.load_runs(tmp_path)
+    text = report.holds_table(runs, step=500)
+    assert "| dmc_cartpole_swingup | gru | 0 | 5 | 200.0 (200) | 170.0 | 0.85 | yes |" in text
+    assert "| dmc_cartpole_swingup | gru | 1 | 5 | 200.0 (200) | 83.3 | 0.42 | **no** |" in text
+    assert "| dmc_cartpole_swingup | ode | 0 | 2 | 20.0 (200) | – | – | – |" in text
+    assert "1 of 2 runs with a verdict hold." in text
+    # only evaluations up to the step count: seed 1 at 300 has last three 80, 200, 140
+    early = report.holds_table(runs, step=300)
+    assert "| dmc_cartpole_swingup | gru | 1 | 3 | 200.0 (200) | 140.0 | 0.70 | **no** |" in early
+    assert "| 83.3 | 0.42 | yes |" in report.holds_table(runs, step=500, hold=0.4)
+
+
+def test_report_writes_holds_and_rejects_a_bad_hold(tmp_path, capsys):
+    synthetic_sweep(tmp_path / "runs")
+    assert report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
+    assert "runs with a verdict hold" in (tmp_path / "out" / "holds.md").read_text()
+    with pytest.raises(SystemExit) as exit_info:
+        report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "bad"), "--hold", "1.5"])
+    assert exit_info.value.code == 2 and "--hold 1.5" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
