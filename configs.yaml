@@ -15,6 +15,9 @@ defaults:
   compile: false            # torch.compile the conv nets
   kernels: auto             # conv kernels: torch (plain layers) | cpu_fast (models/kernels.py) | auto: cpu_fast on CPU
   keep_freed_memory: true   # glibc malloc keeps freed memory: no page faults per update
+  flush_denormal: true      # CPU: denormal floats count as zero (Adam's moments of units
+                            # whose gradient is zero decay into them, and each op on one is
+                            # many times slower); changes no result above 1e-38
   # Environment
   action_repeat: 2
   time_limit: 1000          # env steps per episode

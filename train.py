@@ -23,7 +23,8 @@ from dreamer import config as configuration
 # Keys that may change when a run resumes; any other difference is refused.
 RESUMABLE_CHANGES = ("steps", "device", "log_every", "video_every", "checkpoint_every",
                      "eval_every", "eval_episodes", "max_nonfinite", "compile", "kernels",
-                     "replay_ram_steps", "mf_eval_every", "mf_eval_episodes", "mf_threads")
+                     "replay_ram_steps", "mf_eval_every", "mf_eval_episodes", "mf_threads",
+                     "flush_denormal")
 
 
 def build_parser(blocks: dict, tasks: list[str]) -> argparse.ArgumentParser:

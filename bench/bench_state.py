@@ -2,18 +2,21 @@
 
 The paper's settings (spinning up's: 256 x 256, lr 1e-3, alpha 0.2 fixed, batch 100 for
 SAC and 256 for NODA-SAC, 50 updates every 50 env steps; NODA: dopri5 at rtol = atol =
-1e-7 over tau = 0.1). Each contender first fills its replay with `--warmup` random env
-steps (untimed), then trains `--steps` env steps per round (policy actions, updates,
+1e-7 over tau = 0.1). Each contender first takes `--warmup` random env steps (untimed),
+with updates from env step `--update-after` on as in a real run (so the timed rounds see
+an optimiser that has already trained), then trains `--steps` env steps per round (policy actions, updates,
 model training and imagined rollouts included; evaluation excluded), rounds interleaved
 (sac, noda_sac, sb3, sac, ...) on one thread each, in this one process. Ratios are medians
 of per-round ratios (absolute rates on a shared machine drift). `sac_batch256` (SAC alone
 at NODA-SAC's batch) and `ae_sac` (the model without the ODE) show where noda_sac's
-time goes. Also reports the NODA
+time goes. Each contender runs with its own denormal mode: ours as `flush_denormal` says
+(`sac_no_flush`: off), SB3's as users run it (off) and, for an equal footing,
+`sb3_sac_flush` (on). Also reports the NODA
 cell's function evaluations per ODE call (training forward and imagined steps) and, on
 the trained model, per call at a few tolerances (NFE - 2 = 6 x accepted dopri5 steps,
 plus rejected ones).
 
-    python bench/bench_state.py [--steps 500] [--warmup 2000] [--rounds 6]
+    python bench/bench_state.py [--steps 500] [--warmup 3000] [--update-after 1000] [--rounds 6]
                                 [--out bench/results_state.json]
 """
 from __future__ import annotations
@@ -42,13 +45,14 @@ TASK, GYM_ID = "gym_hopper", "Hopper-v5"
 class Ours:
     """A StateTrainer driven as its loop does, without evaluation and logging."""
 
-    def __init__(self, variant: str, warmup: int, root: pathlib.Path, name: str = "",
-                 **overrides: Any) -> None:
+    def __init__(self, variant: str, warmup: int, update_after: int, root: pathlib.Path,
+                 name: str = "", **overrides: Any) -> None:
         from dreamer.state_trainer import StateTrainer
         config = configuration.compose(["defaults"], variant, {
-            "task": TASK, "mf_start_steps": warmup, "mf_update_after": warmup,
+            "task": TASK, "mf_start_steps": warmup, "mf_update_after": update_after,
             "checkpoint_every": 10**9, "device": "cpu", **overrides})
         self.name, self.config = name or variant, config
+        self.flush = bool(config.flush_denormal)
         self.trainer = StateTrainer(config, root / self.name)
         self.advance(warmup)
 
@@ -67,13 +71,14 @@ class SB3:
     """Stable-Baselines3's SAC at the same settings (ent_coef 0.2 fixed, train_freq 50,
     50 gradient steps, batch 100, 256 x 256, lr 1e-3, tau 0.005)."""
 
-    def __init__(self, warmup: int, seed: int = 0) -> None:
+    def __init__(self, warmup: int, update_after: int, flush: bool = False, seed: int = 0) -> None:
         import gymnasium
         from stable_baselines3 import SAC
-        self.name = "sb3_sac"
+        self.name, self.flush = "sb3_sac_flush" if flush else "sb3_sac", flush
+        torch.set_flush_denormal(flush)
         env = gymnasium.make(GYM_ID)
         self.model = SAC("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000,
-                         learning_starts=warmup, batch_size=100, tau=0.005, gamma=0.99,
+                         learning_starts=update_after, batch_size=100, tau=0.005, gamma=0.99,
                          train_freq=(50, "step"), gradient_steps=50, ent_coef=0.2,
                          policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu",
                          verbose=0)
@@ -107,29 +112,31 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500,
                         help="timed env steps per round (half for the model-based rows)")
-    parser.add_argument("--warmup", type=int, default=2000, help="random env steps first")
+    parser.add_argument("--warmup", type=int, default=3000, help="random env steps first")
+    parser.add_argument("--update-after", type=int, default=1000,
+                        help="env step of the first update during the warm-up (as mf_update_after)")
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--no-sb3", action="store_true", help="ours only")
     parser.add_argument("--out", default=str(ROOT / "bench" / "results_state.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
-        contenders: list[Any] = [Ours("sac", args.warmup, pathlib.Path(tmp)),
-                                 Ours("noda_sac", args.warmup, pathlib.Path(tmp))]
+        root, warm = pathlib.Path(tmp), (args.warmup, args.update_after)
+        contenders: list[Any] = [Ours("sac", *warm, root), Ours("noda_sac", *warm, root)]
         if not args.no_sb3:
-            contenders.append(SB3(args.warmup))
+            contenders += [SB3(*warm), SB3(*warm, flush=True)]
+        contenders.append(Ours("sac", *warm, root, "sac_no_flush", flush_denormal=False))
         # where noda_sac's time goes: SAC alone at its batch (256), and AE-SAC (no ODE)
-        contenders.append(Ours("sac", args.warmup, pathlib.Path(tmp), "sac_batch256",
-                               mf_batch_size=256))
-        contenders.append(Ours("ae_sac", args.warmup, pathlib.Path(tmp)))
+        contenders.append(Ours("sac", *warm, root, "sac_batch256", mf_batch_size=256))
+        contenders.append(Ours("ae_sac", *warm, root))
         # the option: one rk4 step over tau (4 NFE per call instead of dopri5's ~20)
-        contenders.append(Ours("noda_sac", args.warmup, pathlib.Path(tmp), "noda_sac_rk4",
-                               ode_method="rk4"))
+        contenders.append(Ours("noda_sac", *warm, root, "noda_sac_rk4", ode_method="rk4"))
         slow = {"noda_sac", "ae_sac", "noda_sac_rk4"}  # half the steps per round
         rates: dict[str, list[float]] = {c.name: [] for c in contenders}
         for r in range(args.rounds):
             for contender in contenders:
                 steps = args.steps // 2 if contender.name in slow else args.steps
+                torch.set_flush_denormal(contender.flush)
                 start = time.perf_counter()
                 contender.advance(steps)
                 rates[contender.name].append(steps / (time.perf_counter() - start))
@@ -148,21 +155,27 @@ def main() -> int:
     result: dict[str, Any] = {
         "task": TASK, "machine": platform.processor() or platform.machine(),
         "torch": torch.__version__, "threads": torch.get_num_threads(),
-        "steps_per_round": args.steps, "warmup": args.warmup, "rounds": args.rounds,
+        "steps_per_round": args.steps, "warmup": args.warmup,
+        "update_after": args.update_after, "rounds": args.rounds,
         "env_steps_per_s": {k: round(statistics.median(v), 1) for k, v in rates.items()},
         "noda_sac_time_per_step_over_sac": round(ratio("sac", "noda_sac"), 2),
         "sac_batch256_time_per_step_over_sac": round(ratio("sac", "sac_batch256"), 2),
+        "sac_no_flush_time_per_step_over_sac": round(ratio("sac", "sac_no_flush"), 2),
         "ae_sac_time_per_step_over_sac": round(ratio("sac", "ae_sac"), 2),
         "noda_sac_rk4_time_per_step_over_sac": round(ratio("sac", "noda_sac_rk4"), 2),
         "per_round": {k: [round(x, 1) for x in v] for k, v in rates.items()}, "nfe": profile}
     if not args.no_sb3:
         result["sac_over_sb3"] = round(ratio("sac", "sb3_sac"), 2)
+        result["sac_over_sb3_flush"] = round(ratio("sac", "sb3_sac_flush"), 2)
     print(json.dumps(result, indent=1))
     print(f"\n| contender | env steps/s ({TASK}, median of {args.rounds}) |\n|---|---|")
     for name, value in result["env_steps_per_s"].items():
         print(f"| {name} | {value} |")
     if "sac_over_sb3" in result:
-        print(f"sac / sb3_sac rate: {result['sac_over_sb3']}x (goal >= 2)")
+        print(f"sac / sb3_sac rate: {result['sac_over_sb3']}x (goal >= 2); against SB3 with "
+              f"denormals flushed too: {result['sac_over_sb3_flush']}x")
+    print(f"sac without flush_denormal, time per env step / sac's: "
+          f"{result['sac_no_flush_time_per_step_over_sac']}x")
     print(f"noda_sac time per env step / sac's: {result['noda_sac_time_per_step_over_sac']}x "
           f"(goal <= 2; SAC alone at noda_sac's batch 256: "
           f"{result['sac_batch256_time_per_step_over_sac']}x, ae_sac: "

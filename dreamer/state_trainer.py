@@ -54,6 +54,7 @@ class StateTrainer(LoggedRun):
         from dreamer.agents import make_agent
         self.config, self.logdir = config, pathlib.Path(logdir)
         torch.set_num_threads(int(config.mf_threads))
+        torch.set_flush_denormal(bool(config.flush_denormal))
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.device = resolve_device(config.device)

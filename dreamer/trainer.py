@@ -81,6 +81,7 @@ class Trainer(LoggedRun):
         self.device = resolve_device(config.device)
         if config.keep_freed_memory:
             keep_freed_memory()
+        torch.set_flush_denormal(bool(config.flush_denormal))
         self.env = make_env(config, config.seed)
         self.eval_env = make_env(config, config.seed + 10_000)
         self.env.reset()  # renders once: a broken GL setup fails here, before any write

@@ -309,6 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if config.keep_freed_memory:
         keep_freed_memory()
+    torch.set_flush_denormal(bool(config.flush_denormal))
     args.out.mkdir(parents=True, exist_ok=True)
     if args.transfer_from:
         rows = transfer_rows(args, device)

@@ -122,3 +122,15 @@ def test_resume_keeps_the_rows_logged_at_the_checkpoint_step(tmp_path):
     resumed.run()
     rows = [r["step"] for r in read_metrics(tmp_path / "metrics.jsonl") if "eval_return" in r]
     assert rows == [200, 400]
+
+
+@pytest.mark.parametrize("flush", [True, False])
+def test_flush_denormal_sets_how_this_process_computes_denormals(tmp_path, flush):
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush denormals")
+    try:
+        StateTrainer(config("sac", flush_denormal=flush), tmp_path)
+        denormal = torch.tensor([1e-39])  # below float32's smallest normal, 1.18e-38
+        assert ((denormal * 1.0).item() == 0.0) == flush
+    finally:
+        torch.set_flush_denormal(False)
