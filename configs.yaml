@@ -59,6 +59,7 @@ defaults:
   ode_atol: 0.0001
   ode_tau: 1.0              # integration interval per RSSM step
   ode_adjoint: false        # odeint_adjoint: O(1) memory, slower
+  ode_backend: native       # native: own dopri5 / fixed-step loops (odeint's steps, fewer ops) | torchdiffeq: odeint always
   ode_hidden: 200
   ode_layers: 2
   ode_act: elu              # elu | tanh | softplus (hamiltonian: tanh | softplus)

@@ -24,7 +24,7 @@ from dreamer import config as configuration
 RESUMABLE_CHANGES = ("steps", "device", "log_every", "video_every", "checkpoint_every",
                      "eval_every", "eval_episodes", "max_nonfinite", "compile", "kernels",
                      "replay_ram_steps", "mf_eval_every", "mf_eval_episodes", "mf_threads",
-                     "flush_denormal")
+                     "flush_denormal", "ode_backend")
 
 
 def build_parser(blocks: dict, tasks: list[str]) -> argparse.ArgumentParser:

@@ -17,7 +17,8 @@ from ruamel.yaml import YAML
 from dreamer.checkpoint import atomic_write
 from dreamer.objectives import OBJECTIVES
 from models.kernels import KERNELS
-from models.ode import FIELD_INITS, FIELDS, INITIAL_STATES, METHODS, SMOOTH_ACTIVATIONS
+from models.ode import (BACKENDS, FIELD_INITS, FIELDS, INITIAL_STATES, METHODS,
+                        SMOOTH_ACTIVATIONS)
 from models.registry import CELLS
 
 CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "configs.yaml"
@@ -35,6 +36,7 @@ CHOICES = {
     "ode_act": ("elu", "tanh", "softplus"),
     "ode_init": FIELD_INITS,
     "ode_initial": INITIAL_STATES,
+    "ode_backend": BACKENDS,
     "eval_action": ("sample_mode", "tanh_mean"),
     "kernels": KERNELS,
     "objective": tuple(OBJECTIVES),

@@ -24,13 +24,14 @@ from torch.nn import functional as F
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # Spinning Up's clamp of the actor's log std
 
 
-def adam(params: Any, lr: float) -> torch.optim.Adam:
-    """Adam, fused where this torch build supports it for the parameters' device."""
+def adam(params: Any, lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
+    """Adam (L2 `weight_decay` as torch's), fused where this torch build supports it for the
+    parameters' device."""
     params = list(params)
     try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError):
-        return torch.optim.Adam(params, lr=lr)
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
 
 
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:

@@ -35,6 +35,7 @@ from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import resolve_device
 from dreamer.logger import LoggedRun
+from dreamer.sac import adam
 from dreamer.trainer import NonFiniteError
 from dreamer.transitions import TransitionReplay
 from envs import make_env
@@ -73,8 +74,8 @@ class StateTrainer(LoggedRun):
                 torch.manual_seed(config.seed + 1)
                 sim_config = configuration.Config({**config, "ode_hidden": config.sim_ode_hidden})
                 self.simulator = make_simulator(sim_config, obs_dim, action_dim).to(self.device)
-            self.sim_opt = torch.optim.Adam(self.simulator.parameters(), lr=config.sim_lr,
-                                            weight_decay=config.sim_weight_decay)
+            self.sim_opt = adam(self.simulator.parameters(), config.sim_lr,
+                                config.sim_weight_decay)
             self.imagined = TransitionReplay(obs_dim, action_dim, config.sim_buffer_size,
                                              config.seed + 2, self.device)
         self.logdir.mkdir(parents=True, exist_ok=True)

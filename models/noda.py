@@ -100,7 +100,8 @@ class StateSimulator(nn.Module):
                  transition: str, ode_field: str = "mlp", ode_method: str = "dopri5",
                  ode_rtol: float = 1e-7, ode_atol: float = 1e-7, ode_tau: float = 0.1,
                  ode_hidden: int = 200, ode_layers: int = 2, ode_act: str = "tanh",
-                 ode_init: str = "orthogonal", mu: float = 0.5) -> None:
+                 ode_init: str = "orthogonal", mu: float = 0.5,
+                 ode_backend: str = "native") -> None:
         super().__init__()
         if transition not in TRANSITIONS:
             raise ValueError(f"unknown transition {transition!r}; allowed: {', '.join(TRANSITIONS)}")
@@ -122,7 +123,8 @@ class StateSimulator(nn.Module):
         else:
             raise ValueError(f"unknown ode_field {ode_field!r}; allowed: mlp, hamiltonian")
         self.transition: nn.Module = (
-            ODECell(field, latent, ode_tau, ode_method, 1, ode_rtol, ode_atol)
+            ODECell(field, latent, ode_tau, ode_method, 1, ode_rtol, ode_atol,
+                    backend=ode_backend)
             if transition == "ode" else MLPTransition(field))
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
         self.register_buffer("obs_var", torch.ones(obs_dim))
@@ -203,7 +205,7 @@ class StateSimulator(nn.Module):
 def make_simulator(config: Any, obs_dim: int, action_dim: int) -> StateSimulator:
     """A StateSimulator from config keys: sim_transition, ode_dof (K > 0: latent 2K),
     sim_hidden, sim_layers, ode_field, ode_method, ode_rtol, ode_atol, ode_tau, ode_hidden,
-    ode_layers, ode_act, ode_init, sim_mu."""
+    ode_layers, ode_act, ode_init, sim_mu, ode_backend."""
     dof = int(config.ode_dof)
     if dof <= 0:
         raise ValueError(f"ode_dof must be > 0 for the state simulator (latent 2K), got {dof}")
@@ -214,4 +216,5 @@ def make_simulator(config: Any, obs_dim: int, action_dim: int) -> StateSimulator
         ode_rtol=float(config.ode_rtol), ode_atol=float(config.ode_atol),
         ode_tau=float(config.ode_tau), ode_hidden=int(config.ode_hidden),
         ode_layers=int(config.ode_layers), ode_act=str(config.ode_act),
-        ode_init=str(config.ode_init), mu=float(config.sim_mu))
+        ode_init=str(config.ode_init), mu=float(config.sim_mu),
+        ode_backend=str(config.ode_backend))

@@ -8,9 +8,10 @@ evolves by going through the ODE network") and of the authors' `ODENet.py`, whic
 the input linearly into the ODE state. h is added there because the RSSM's deterministic
 path is its memory: with u(0) = Linear(x) alone, h_t would depend on the last stochastic
 sample and action only, and the RSSM would no longer be recurrent. The ODE is
-solved by torchdiffeq: `odeint`, `odeint_adjoint`, or for the one-step fixed-grid
-methods torchdiffeq's step of the method (see `ODECell`); `Dynamics` explains how x gets
-gradients on each path.
+solved by torchdiffeq (`odeint`, `odeint_adjoint`) or, with `ode_backend: native`, by the
+project's own loops where it has them: `models.dopri5` for dopri5, torchdiffeq's step of
+the method for the one-step fixed-grid methods (see `ODECell`); `Dynamics` explains how x
+gets gradients on each path.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from torch.nn import functional as F
 from torchdiffeq import odeint, odeint_adjoint
 
 from models.cells import DeterministicCell
+from models.dopri5 import dopri5
 from models.networks import glorot_, mlp
 
 SMOOTH_ACTIVATIONS = ("tanh", "softplus")
@@ -31,6 +33,7 @@ FIXED_STEP_METHODS = ("euler", "midpoint", "heun2", "heun3", "rk4", "explicit_ad
 ADAPTIVE_METHODS = ("dopri5", "dopri8", "bosh3", "fehlberg2", "adaptive_heun")
 METHODS = FIXED_STEP_METHODS + ADAPTIVE_METHODS  # the one list config validation reads
 INITIAL_STATES = ("state", "input")
+BACKENDS = ("native", "torchdiffeq")  # `ode_backend`; see ODECell
 try:  # torchdiffeq's one-step fixed-grid solvers (the Adams methods keep a history)
     from torchdiffeq._impl.fixed_grid import RK4, Euler, Heun2, Heun3, Midpoint
     ONE_STEP_SOLVERS: dict[str, type] = {"euler": Euler, "midpoint": Midpoint, "heun2": Heun2,
@@ -191,17 +194,23 @@ class ODECell(DeterministicCell):
     adaptive ones use `rtol`/`atol`. `adjoint` integrates gradients backwards in time
     (O(1) memory in the number of steps, usually slower).
 
-    Without the adjoint, the one-step fixed-grid methods (rk4, euler, midpoint, heun2/3) run
-    torchdiffeq's step of the method over the grid, the loop `odeint` runs for them, without
-    its per-call work (input normalisation, time checks, the solution buffer and its
-    backward), which at the RSSM's small batches is a large share of each call. The
-    result is odeint's to the bit (test).
+    `backend` "torchdiffeq" calls odeint for every method: the reference. "native" (the
+    default), without the adjoint: the one-step fixed-grid methods (rk4, euler, midpoint,
+    heun2/3) run torchdiffeq's step of the method over the grid, the loop `odeint` runs for
+    them, without its per-call work (input normalisation, time checks, the solution buffer
+    and its backward), which at the RSSM's small batches is a large share of each call; the
+    result is odeint's to the bit (test). dopri5 runs `models.dopri5.dopri5`: odeint's
+    steps and function evaluations, its solution within the tolerance (tests), in a
+    fraction of its ops. Other methods use odeint on either backend.
     """
 
     def __init__(self, field: nn.Module, size: int, tau: float = 1.0, method: str = "rk4",
                  steps: int = 1, rtol: float = 1e-3, atol: float = 1e-4,
-                 adjoint: bool = False, initial: str = "state", input_size: int = 0) -> None:
+                 adjoint: bool = False, initial: str = "state", input_size: int = 0,
+                 backend: str = "native") -> None:
         super().__init__()
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown ode_backend {backend!r}; allowed: {', '.join(BACKENDS)}")
         if method not in METHODS:
             raise ValueError(f"unknown ODE method {method!r}; allowed: {', '.join(METHODS)}")
         if initial not in INITIAL_STATES:
@@ -218,8 +227,11 @@ class ODECell(DeterministicCell):
             self.solver["options"] = {"grid_constructor": self._grid}
         self.adaptive = method in ADAPTIVE_METHODS
         self.adjoint = adjoint
+        native = backend == "native" and not adjoint
         self.stepper = (ONE_STEP_SOLVERS[method](func=None, y0=torch.empty(0), atol=atol)
-                        if method in ONE_STEP_SOLVERS and not adjoint else None)
+                        if method in ONE_STEP_SOLVERS and native else None)
+        self.native_dopri5 = native and method == "dopri5"
+        self.tau = float(tau)
         self._calls, self._seconds = 0, 0.0
 
     @classmethod
@@ -229,7 +241,7 @@ class ODECell(DeterministicCell):
         field = FIELDS[config.ode_field](config, size, input_size)
         return cls(field, size, config.ode_tau, config.ode_method,
                    config.ode_steps, config.ode_rtol, config.ode_atol, config.ode_adjoint,
-                   config.ode_initial, input_size)
+                   config.ode_initial, input_size, config.ode_backend)
 
     def _grid(self, func: Any, y0: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """The fixed-step time grid from t[0] to t[-1] (torchdiffeq's `grid_constructor`:
@@ -242,6 +254,9 @@ class ODECell(DeterministicCell):
         for t0, t1 in zip(grid[:-1], grid[1:]):
             h = h + self.stepper._step_func(self.dynamics, t0, t1 - t0, t1, h)[0]
         return h
+
+    def _rate(self, h: torch.Tensor) -> torch.Tensor:
+        return self.dynamics(self.times[0], h)
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         start = time.perf_counter()
@@ -263,8 +278,12 @@ class ODECell(DeterministicCell):
             y0 = torch.cat([h, x.to(h.dtype)], -1)  # x may be bf16 under autocast
             return odeint_adjoint(self.dynamics, y0, self.times, **self.solver)[-1][..., :self.size]
         self.dynamics.context = self.dynamics.field.condition(x)
-        h = (self._fixed_grid(h) if self.stepper is not None
-             else odeint(self.dynamics, h, self.times, **self.solver)[-1])
+        if self.native_dopri5:
+            h = dopri5(self._rate, h, self.tau, self.solver["rtol"], self.solver["atol"])
+        elif self.stepper is not None:
+            h = self._fixed_grid(h)
+        else:
+            h = odeint(self.dynamics, h, self.times, **self.solver)[-1]
         self.dynamics.context = None
         return h
 

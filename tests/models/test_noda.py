@@ -114,8 +114,10 @@ def test_loss_goes_down_on_a_fixed_batch(transition):
 def test_make_simulator_reads_the_config_and_refuses_zero_dof():
     keys = dict(sim_transition="ode", ode_dof=3, sim_hidden=16, sim_layers=2, ode_field="mlp",
                 ode_method="rk4", ode_rtol=1e-7, ode_atol=1e-7, ode_tau=0.1, ode_hidden=16,
-                ode_layers=2, ode_act="tanh", ode_init="orthogonal", sim_mu=0.5)
+                ode_layers=2, ode_act="tanh", ode_init="orthogonal", sim_mu=0.5,
+                ode_backend="torchdiffeq")
     sim = make_simulator(types.SimpleNamespace(**keys), 5, 2)
     assert sim.latent == 6 and sim.transition.solver["method"] == "rk4"
+    assert sim.transition.stepper is None  # the backend reached the cell
     with pytest.raises(ValueError, match="ode_dof"):
         make_simulator(types.SimpleNamespace(**{**keys, "ode_dof": 0}), 5, 2)
