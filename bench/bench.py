@@ -296,7 +296,10 @@ def main() -> int:
                        ("ode_euler_1", "ode", {"ode_method": "euler"}),
                        ("ode_dopri5", "ode", {"ode_method": "dopri5"}),
                        ("ode_noda_authors", "ode", noda_authors),
-                       ("ode_noda_authors_input", "ode", {**noda_authors, "ode_initial": "input"})]
+                       ("ode_noda_authors_input", "ode", {**noda_authors, "ode_initial": "input"}),
+                       # the same through torchdiffeq's odeint: what `ode_backend: native` saves
+                       ("ode_noda_authors_odeint", "ode",
+                        {**noda_authors, "ode_backend": "torchdiffeq"})]
     if args.quick:  # a check that every figure is made: the NODA-as-published rows only
         solver_variants = [v for v in solver_variants if v[0].startswith("ode_noda_authors")]
     plan = [("cpu", main_variants + solver_variants, cpu_reps)]

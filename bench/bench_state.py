@@ -131,7 +131,10 @@ def main() -> int:
         contenders.append(Ours("ae_sac", *warm, root))
         # the option: one rk4 step over tau (4 NFE per call instead of dopri5's ~20)
         contenders.append(Ours("noda_sac", *warm, root, "noda_sac_rk4", ode_method="rk4"))
-        slow = {"noda_sac", "ae_sac", "noda_sac_rk4"}  # half the steps per round
+        # the default native dopri5 against torchdiffeq's odeint (the same steps)
+        contenders.append(Ours("noda_sac", *warm, root, "noda_sac_odeint",
+                               ode_backend="torchdiffeq"))
+        slow = {"noda_sac", "ae_sac", "noda_sac_rk4", "noda_sac_odeint"}  # half the steps per round
         rates: dict[str, list[float]] = {c.name: [] for c in contenders}
         for r in range(args.rounds):
             for contender in contenders:
@@ -163,6 +166,8 @@ def main() -> int:
         "sac_no_flush_time_per_step_over_sac": round(ratio("sac", "sac_no_flush"), 2),
         "ae_sac_time_per_step_over_sac": round(ratio("sac", "ae_sac"), 2),
         "noda_sac_rk4_time_per_step_over_sac": round(ratio("sac", "noda_sac_rk4"), 2),
+        "noda_sac_odeint_time_per_step_over_noda_sac": round(
+            ratio("noda_sac", "noda_sac_odeint"), 2),
         "per_round": {k: [round(x, 1) for x in v] for k, v in rates.items()}, "nfe": profile}
     if not args.no_sb3:
         result["sac_over_sb3"] = round(ratio("sac", "sb3_sac"), 2)
@@ -181,6 +186,8 @@ def main() -> int:
           f"{result['sac_batch256_time_per_step_over_sac']}x, ae_sac: "
           f"{result['ae_sac_time_per_step_over_sac']}x, noda_sac with one rk4 step: "
           f"{result['noda_sac_rk4_time_per_step_over_sac']}x)")
+    print(f"noda_sac through torchdiffeq's odeint, time per env step / noda_sac's (native "
+          f"dopri5): {result['noda_sac_odeint_time_per_step_over_noda_sac']}x")
     atomic_write(pathlib.Path(args.out), json.dumps(result, indent=1))
     return 0
 
