@@ -301,7 +301,8 @@ def main() -> int:
                        ("ode_noda_authors_odeint", "ode",
                         {**noda_authors, "ode_backend": "torchdiffeq"})]
     if args.quick:  # a check that every figure is made: the NODA-as-published rows only
-        solver_variants = [v for v in solver_variants if v[0].startswith("ode_noda_authors")]
+        solver_variants = [v for v in solver_variants if v[0].startswith("ode_noda_authors")
+                           and not v[0].endswith("_odeint")]
     plan = [("cpu", main_variants + solver_variants, cpu_reps)]
     if not args.quick:
         plan.append(("defaults", main_variants[:4], reps))
