@@ -119,7 +119,7 @@ def dopri5(func: Callable[[torch.Tensor], torch.Tensor], y0: torch.Tensor, tau: 
         f1 = func(y1)
         ks.append(f1)
         with torch.no_grad():
-            error = _combine(torch.zeros_like(y), dt, ERROR, ks)
+            error = _combine(ks[0] * (dt * ERROR[0]), dt, (0.0,) + ERROR[1:], ks)
             ratio = _rms(error / (atol + rtol * torch.maximum(y.abs(), y1.abs())))
         if not math.isfinite(ratio):
             raise FloatingPointError(f"dopri5: non-finite state or error at t={t} (dt={dt})")
