@@ -158,7 +158,8 @@ def summarise(rows: list[dict]) -> dict[str, dict[str, Any]]:
         features = [r["final_features"] for r in group if "final_features" in r]
         out[label] = {"params": group[0]["params"], "seeds": [r["seed"] for r in group],
                       "clean": (np.mean(clean), np.std(clean)) if clean else None,
-                      "features": np.mean(features, 0) if len(features) == len(group) else None,
+                      "features": np.mean(features, 0) if features else None,
+                      "feature_seeds": [r["seed"] for r in group if "final_features" in r],
                       "mean": finals.mean(), "std": finals.std(), "seconds": np.mean(
                           [r["seconds"] for r in group]),
                       "x": curves[0, :, 0], "curve_mean": curves[:, :, 1].mean(0),
@@ -189,18 +190,20 @@ def write_table(experiment: str, summary: dict[str, dict], setting: dict, path: 
 
 
 def feature_table(summary: dict[str, dict], groups: dict[str, slice]) -> list[str]:
-    """Markdown lines: the final error per feature group (mean over features and seeds), for
-    the labels whose rows all have `final_features`; none if the task has no groups."""
+    """Markdown lines: the final error per feature group (mean over features and the seeds
+    whose rows have `final_features`, listed); none if the task has no groups."""
     labels = [label for label, s in summary.items() if s["features"] is not None]
     if not groups or not labels:
         return []
     lines = ["", "Final test error per feature group (normalised MSE, mean over the group's "
              "features and the seeds):", "",
-             "| label | " + " | ".join(groups) + " |", "|---|" + "---|" * len(groups)]
+             "| label | " + " | ".join(groups) + " | seeds |",
+             "|---|" + "---|" * (len(groups) + 1)]
     for label in labels:
         f = summary[label]["features"]
         lines.append(f"| {NAMES.get(label, label)} | "
-                     + " | ".join(f"{f[part].mean():.3e}" for part in groups.values()) + " |")
+                     + " | ".join(f"{f[part].mean():.3e}" for part in groups.values())
+                     + f" | {' '.join(map(str, summary[label]['feature_seeds']))} |")
     return lines
 
 

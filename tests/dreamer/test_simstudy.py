@@ -118,14 +118,27 @@ def test_feature_errors_average_to_the_test_error():
 
 
 def test_feature_table_splits_the_error_by_group():
-    summary = {"8": {"features": np.array([1.0, 1.0, 4.0, 6.0])},
-               "40": {"features": None}}  # a row saved without per-feature errors: left out
+    summary = {"8": {"features": np.array([1.0, 1.0, 4.0, 6.0]), "feature_seeds": [0, 2]},
+               "40": {"features": None}}  # rows saved without per-feature errors: left out
     groups = {"a (2)": slice(0, 2), "b (2)": slice(2, 4)}
     lines = simstudy.feature_table(summary, groups)
-    assert "| label | a (2) | b (2) |" in lines
-    assert "| 8 | 1.000e+00 | 5.000e+00 |" in lines
+    assert "| label | a (2) | b (2) | seeds |" in lines
+    assert "| 8 | 1.000e+00 | 5.000e+00 | 0 2 |" in lines
     assert not any(line.startswith("| 40 ") for line in lines)
     assert simstudy.feature_table(summary, {}) == []
+
+
+def test_summary_averages_features_over_the_rows_that_have_them():
+    row = {"experiment": "latent", "label": "8", "params": 10, "seconds": 1.0}
+    rows = [{**row, "seed": 0, "final": 1.0, "curve": [[0, 2.0], [1, 1.0]]},  # an older row
+            {**row, "seed": 1, "final": 3.0, "curve": [[0, 2.0], [1, 3.0]],
+             "final_features": [1.0, 3.0]},
+            {**row, "seed": 2, "final": 5.0, "curve": [[0, 2.0], [1, 5.0]],
+             "final_features": [3.0, 7.0]}]
+    summary = simstudy.summarise(rows)["8"]
+    assert summary["mean"] == pytest.approx(3.0)
+    assert summary["features"].tolist() == [2.0, 5.0]
+    assert summary["feature_seeds"] == [1, 2]
 
 
 def test_ant_feature_groups_cover_its_observation():
