@@ -207,7 +207,10 @@ def feature_table(summary: dict[str, dict], groups: dict[str, slice]) -> list[st
     return lines
 
 
-def plot(experiment: str, summary: dict[str, dict], path: pathlib.Path) -> None:
+def plot(experiment: str, summary: dict[str, dict], path: pathlib.Path,
+         groups: dict[str, slice] | None = None) -> None:
+    """The experiment's figure; for `latent`, also the final error of each feature group
+    (`groups`, e.g. simdata.FEATURE_GROUPS[task]) where every size has per-feature errors."""
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
@@ -223,8 +226,12 @@ def plot(experiment: str, summary: dict[str, dict], path: pathlib.Path) -> None:
         mean = np.array([summary[k]["mean"] for k in sizes])
         std = np.array([summary[k]["std"] for k in sizes])
         xs = [int(k) for k in sizes]
-        ax.plot(xs, mean, "o-")
+        ax.plot(xs, mean, "o-", label="all features")
         ax.fill_between(xs, mean - std, mean + std, alpha=0.3)
+        if groups and all(summary[k]["features"] is not None for k in sizes):
+            for name, part in groups.items():
+                ax.plot(xs, [summary[k]["features"][part].mean() for k in sizes], "s--",
+                        ms=4, label=name)
         ax.axvline(40, ls="--", c="grey", label="2K ~ 40 (mechanics)")
         ax.set(xlabel="latent size 2K", ylabel="test error (normalised MSE)", yscale="log")
         ax.legend()
@@ -298,7 +305,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = summarise(rows)
     text = write_table(args.experiment, summary, setting_of(args.experiment, args),
                        out / f"{args.experiment}.md")
-    plot(args.experiment, summary, out / f"{args.experiment}.png")
+    plot(args.experiment, summary, out / f"{args.experiment}.png",
+         simdata.FEATURE_GROUPS.get(setting_of(args.experiment, args).get("task", "")))
     print(text)
     print(f"wall time {time.perf_counter() - start:.0f} s", file=sys.stderr)
     return 0

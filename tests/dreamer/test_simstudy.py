@@ -141,6 +141,17 @@ def test_summary_averages_features_over_the_rows_that_have_them():
     assert summary["feature_seeds"] == [1, 2]
 
 
+def test_latent_figure_with_feature_groups(tmp_path):
+    row = {"experiment": "latent", "params": 10, "seconds": 1.0, "seed": 0,
+           "curve": [[0, 2.0], [1, 1.0]]}
+    rows = [{**row, "label": str(n), "final": 1.0 / n, "final_features": [1.0 / n, 2.0 / n]}
+            for n in (2, 4)]
+    path = tmp_path / "latent.png"
+    simstudy.plot("latent", simstudy.summarise(rows), path, {"a (1)": slice(0, 1),
+                                                            "b (1)": slice(1, 2)})
+    assert path.stat().st_size > 0
+
+
 def test_ant_feature_groups_cover_its_observation():
     gym = pytest.importorskip("gymnasium")
     env = gym.make("Ant-v5")
