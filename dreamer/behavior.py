@@ -9,7 +9,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from models import RSSM, ActionHead, DenseHead, State
+from models import RSSM, ActionHead, DenseHead, State, TanhNormal
 from models.rssm import stack_states
 
 
@@ -30,27 +30,36 @@ def lambda_return(reward: torch.Tensor, value: torch.Tensor, discount: torch.Ten
     return torch.stack(returns[::-1], 0)
 
 
+def mean_gain(mean: torch.Tensor, action: torch.Tensor, mean_scale: float) -> torch.Tensor:
+    """d action / d (the actor's raw mean output), averaged over [N, A]: the factor by which
+    the tanh-normal passes the returns' gradient back to the actor's mean, for
+    mean = scale tanh(raw / scale) and action = tanh(mean + std noise):
+    (1 - action^2) (1 - (mean / scale)^2). 1 unsaturated; near 0 when both tanhs saturate
+    (a bang-bang actor whose gradient has vanished, which Adam's normalisation does not see)."""
+    return ((1 - action.square()) * (1 - (mean / mean_scale).square())).mean()
+
+
 def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State, horizon: int
                   ) -> tuple[State, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Roll the prior forward `horizon` steps from `start` [N, ...] with actions from the
     actor (on stop-gradient features, reparameterised).
 
     Returns the imagined states [H, N, ...], the actions [H, N, A], their log-densities
-    [H, N], and the actor's std (before tanh) at the start states [N, A], detached: a
-    diagnostic that costs no extra actor pass.
+    [H, N], and the actor's distribution at the start states (mean and std before tanh,
+    [N, A], detached): diagnostics that cost no extra actor pass.
     """
-    states, actions, log_probs, state, start_std = [], [], [], start, None
+    states, actions, log_probs, state, start_dist = [], [], [], start, None
     for _ in range(horizon):
         dist = actor(RSSM.feat(state).detach())
         action, log_prob = dist.rsample()
-        if start_std is None:
-            start_std = dist.std.detach()
+        if start_dist is None:
+            start_dist = TanhNormal(dist.mean.detach(), dist.std.detach())
         state = rssm.img_step(state, action)
         states.append(state)
         actions.append(action)
         log_probs.append(log_prob)
     return (stack_states(states, dim=0), torch.stack(actions, 0), torch.stack(log_probs, 0),
-            start_std)
+            start_dist)
 
 
 class ActorCritic(nn.Module):
@@ -73,8 +82,8 @@ class ActorCritic(nn.Module):
         actor too; take each loss's gradient only for its own network's parameters.
         """
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
-        imagined, actions, action_log_prob, start_std = imagine_ahead(rssm, self.actor, start,
-                                                                       self.horizon)
+        imagined, actions, action_log_prob, start_dist = imagine_ahead(rssm, self.actor, start,
+                                                                        self.horizon)
         feat = RSSM.feat(imagined)
         reward = reward_head(feat).float()
         value = self.value(feat).float()
@@ -89,6 +98,8 @@ class ActorCritic(nn.Module):
         metrics = {"actor_loss": actor_loss, "value_loss": value_loss,
                    "imag_return": returns.mean(), "imag_reward": reward.mean(),
                    "imag_value": value.mean(), "action_ent": -action_log_prob.mean(),
-                   "actor_std": start_std.mean(),  # what a collapse shows first
+                   "actor_std": start_dist.std.mean(),  # what a collapse shows first
+                   "actor_mean_gain": mean_gain(start_dist.mean, actions[0].detach().float(),
+                                                self.actor.mean_scale),
                    "action_bound_frac": (actions.abs() > 0.99).float().mean()}
         return actor_loss, value_loss, {k: v.detach() for k, v in metrics.items()}

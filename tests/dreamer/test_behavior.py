@@ -1,7 +1,7 @@
 import torch
 
 from dreamer.agent import Dreamer
-from dreamer.behavior import imagine_ahead, lambda_return
+from dreamer.behavior import imagine_ahead, lambda_return, mean_gain
 from models import RSSM
 
 
@@ -28,14 +28,28 @@ def test_imagine_ahead_shapes(make_config):
     agent = Dreamer(config, 2, torch.device("cpu"))
     rssm = agent.world_model.rssm
     start = rssm.initial(6)
-    states, actions, log_probs, start_std = imagine_ahead(rssm, agent.behavior.actor, start,
-                                                          config.horizon)
+    states, actions, log_probs, start_dist = imagine_ahead(rssm, agent.behavior.actor, start,
+                                                           config.horizon)
     assert states.deter.shape == (config.horizon, 6, config.deter)
     assert actions.shape == (config.horizon, 6, 2) and actions.abs().max() <= 1
     assert log_probs.shape == (config.horizon, 6)
-    # the diagnostic std is the actor's at the start states (init std 5 at initialisation)
-    torch.testing.assert_close(start_std, agent.behavior.actor(RSSM.feat(start)).std)
-    assert not start_std.requires_grad
+    # the diagnostic distribution is the actor's at the start states (init std 5)
+    dist = agent.behavior.actor(RSSM.feat(start))
+    torch.testing.assert_close(start_dist.std, dist.std)
+    torch.testing.assert_close(start_dist.mean, dist.mean)
+    assert not start_dist.std.requires_grad and not start_dist.mean.requires_grad
+
+
+def test_mean_gain_is_the_actions_derivative_in_the_raw_mean():
+    raw = torch.tensor([[0.3, -2.0], [8.0, 20.0]], requires_grad=True)
+    noise, scale, std = torch.tensor([[0.5, -1.0], [0.2, 0.1]]), 5.0, 0.4
+    mean = scale * torch.tanh(raw / scale)
+    action = torch.tanh(mean + std * noise)
+    (grad,) = torch.autograd.grad(action.sum(), raw)
+    gain = mean_gain(mean.detach(), action.detach(), scale)
+    torch.testing.assert_close(gain, grad.mean())
+    saturated = mean_gain(torch.full((4, 1), 4.999), torch.full((4, 1), 0.99995), scale)
+    assert saturated < 1e-6  # a bang-bang actor: no gradient passes
 
 
 def test_actor_and_value_losses_reach_their_networks(make_config, batch_for):
@@ -50,6 +64,7 @@ def test_actor_and_value_losses_reach_their_networks(make_config, batch_for):
     value_grads = torch.autograd.grad(value_loss, agent.value_params, retain_graph=True)
     assert sum(g.abs().sum() for g in value_grads) > 0
     assert {"actor_loss", "value_loss", "imag_return", "imag_value", "action_ent",
-            "actor_std", "action_bound_frac"} <= set(metrics)
+            "actor_std", "action_bound_frac", "actor_mean_gain"} <= set(metrics)
     assert metrics["actor_std"] > 4.0  # init_std 5 (debug keeps DreamerV1's)
     assert 0 <= metrics["action_bound_frac"] <= 1
+    assert 0 < metrics["actor_mean_gain"] <= 1
