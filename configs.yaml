@@ -77,6 +77,8 @@ defaults:
   actor_init_std: 5.0
   actor_min_std: 0.0001
   actor_mean_scale: 5.0
+  actor_entropy: 0.0        # objective dreamer: + alpha H(pi) at the posterior states in the
+                            # actor's objective (DreamerV1: none; an option, as DreamerV2 has)
   # BIRD (objective: bird)
   bird_reweight_clip: 1.0
   bird_ent_alpha: 1.0e-8

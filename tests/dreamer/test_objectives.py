@@ -66,3 +66,16 @@ def test_bird_entropy_bonus_reaches_the_actor_only(make_config):
     bonus.backward()
     assert feat.grad is None
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.actor_params)
+
+
+def test_dreamer_actor_entropy_option(batch_for, make_config):
+    agent = Dreamer(make_config("gru"), 2, torch.device("cpu"))
+    feat = torch.randn(7, agent.world_model.rssm.feat_size)
+    assert agent.objective.entropy_bonus(agent.behavior.actor, feat) == 0.0  # DreamerV1
+    agent = Dreamer(make_config("gru", actor_entropy=0.5), 2, torch.device("cpu"))
+    bonus = agent.objective.entropy_bonus(agent.behavior.actor, feat)
+    bonus.backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.actor_params)
+    plain = losses_for("gru", {}, batch_for, make_config)
+    with_entropy = losses_for("gru", {"actor_entropy": 0.5}, batch_for, make_config)
+    assert not torch.equal(plain[0], with_entropy[0])
