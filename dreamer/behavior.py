@@ -40,7 +40,7 @@ def mean_gain(mean: torch.Tensor, action: torch.Tensor, mean_scale: float) -> to
 
 
 def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State, horizon: int
-                  ) -> tuple[State, torch.Tensor, torch.Tensor, torch.Tensor]:
+                  ) -> tuple[State, torch.Tensor, torch.Tensor, TanhNormal]:
     """Roll the prior forward `horizon` steps from `start` [N, ...] with actions from the
     actor (on stop-gradient features, reparameterised).
 

@@ -1,7 +1,8 @@
 """Behaviour objectives: how imagined trajectories are weighted, and extra actor terms.
 
 `DreamerObjective` is Dreamer's (every trajectory weighs 1, the whole replay, and no entropy
-term unless `actor_entropy` > 0: an option beyond DreamerV1). `BIRDObjective` is BIRD's (Zhu et al. 2020, as its official code does it):
+term unless `actor_entropy` > 0: an option beyond DreamerV1). `BIRDObjective` is BIRD's
+(Zhu et al. 2020, as its official code does it):
 confidence weights from the prior log-density of the imagined states, an entropy bonus
 at the real posterior states, and training on the newest episodes only.
 """

@@ -303,10 +303,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     start = time.perf_counter()
     rows = run_rows(args.experiment, args, out)
     summary = summarise(rows)
-    text = write_table(args.experiment, summary, setting_of(args.experiment, args),
-                       out / f"{args.experiment}.md")
+    setting = setting_of(args.experiment, args)
+    text = write_table(args.experiment, summary, setting, out / f"{args.experiment}.md")
     plot(args.experiment, summary, out / f"{args.experiment}.png",
-         simdata.FEATURE_GROUPS.get(setting_of(args.experiment, args).get("task", "")))
+         simdata.FEATURE_GROUPS.get(setting.get("task", "")))
     print(text)
     print(f"wall time {time.perf_counter() - start:.0f} s", file=sys.stderr)
     return 0
