@@ -12,12 +12,16 @@ Runs of the state variants on gym_* tasks (the paper's model-free half) get a se
 in `table.md` in the paper's layout (TD3, SAC, AE-SAC, NODA-SAC x InvertedPendulum,
 HalfCheetah, Hopper, Ant, then any other gym task), each cell beside the paper's value
 (`dreamer/data/paper_table1_mf.csv`), which also marks the curves.
+`--keep-runs` copies each run's small files (`config.yaml`, `metrics.jsonl`, `done.json`; not
+checkpoints or event files) into `<out>/runs` in the same layout: the report can be rebuilt
+from that copy alone, and a sweep over it skips the finished runs.
 """
 from __future__ import annotations
 
 import argparse
 import csv
 import pathlib
+import shutil
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -229,6 +233,28 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
     return path
 
 
+KEPT_FILES = ("config.yaml", "metrics.jsonl", "done.json")
+
+
+def keep_runs(root: pathlib.Path, dest: pathlib.Path) -> int:
+    """Copy every run's `KEPT_FILES` below `root` to the same place below `dest` (each file
+    written to a temporary name, then renamed); returns the number of runs copied."""
+    count = 0
+    for config in sorted(root.rglob("config.yaml")):
+        run = config.parent
+        target = dest / run.relative_to(root)
+        if target.resolve() == run.resolve():
+            continue
+        target.mkdir(parents=True, exist_ok=True)
+        for name in KEPT_FILES:
+            if (run / name).exists():
+                temporary = target / f".{name}.tmp"
+                shutil.copyfile(run / name, temporary)
+                temporary.replace(target / name)
+        count += 1
+    return count
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("root", type=pathlib.Path)
@@ -237,6 +263,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="env step of the table (default: the largest evaluated step)")
     parser.add_argument("--hold", type=float, default=0.8,
                         help="holds.md: the fraction of its best a run's last three evals must reach")
+    parser.add_argument("--keep-runs", action="store_true",
+                        help="also copy each run's config, metrics and done.json to <out>/runs")
     args = parser.parse_args(argv)
     if not 0.0 < args.hold <= 1.0:
         parser.error(f"--hold {args.hold}: must be in (0, 1]")
@@ -254,6 +282,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"curves: {plot_curves(runs, args.out)}")
     for line in left_out:
         print(f"left out: {line}")
+    if args.keep_runs:
+        print(f"kept {keep_runs(args.root, args.out / 'runs')} runs' files in {args.out / 'runs'}")
     return 0
 
 

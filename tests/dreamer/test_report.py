@@ -84,3 +84,17 @@ def test_report_writes_holds_and_rejects_a_bad_hold(tmp_path, capsys):
         report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "bad"), "--hold", "1.5"])
     assert exit_info.value.code == 2 and "--hold 1.5" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_keep_runs_copies_the_small_files_and_rebuilds_the_same_table(tmp_path):
+    synthetic_sweep(tmp_path / "runs")
+    run = tmp_path / "runs" / "dmc_walker_walk" / "gru" / "s0"
+    (run / "done.json").write_text('{"step": 200}')
+    (run / "checkpoint.pt").write_bytes(b"large")
+    assert report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--step", "200",
+                        "--keep-runs"]) == 0
+    kept = tmp_path / "out" / "runs" / "dmc_walker_walk" / "gru" / "s0"
+    assert sorted(p.name for p in kept.iterdir()) == ["config.yaml", "done.json", "metrics.jsonl"]
+    assert len(list((tmp_path / "out" / "runs").rglob("config.yaml"))) == 6
+    again = report.summarise(report.load_runs(tmp_path / "out" / "runs"), 200)
+    assert again == report.summarise(report.load_runs(tmp_path / "runs"), 200)
