@@ -10,8 +10,8 @@ steps every 50 env steps from env step 1000 on, uniform random actions for the f
 10000 env steps (SB3 ties random actions to `learning_starts`; the subclass below keeps
 them apart as Spinning Up does). Every 4000 env steps, 10 deterministic episodes on a
 separate env (seed + 10000), at most 1000 env steps each. Each run writes `config.yaml`
-(task, variant `sb3_sac`, seed, eval_every) and `metrics.jsonl` in
-`<root>/<task>/sb3_sac/s<seed>`, the layout `dreamer.report` reads; a finished run
+(task, variant `sb3_sac`, seed, eval_every) and `metrics.jsonl` (eval rows with `fps`: env
+steps per second since the last eval) in `<root>/<task>/sb3_sac/s<seed>`, the layout `dreamer.report` reads; a finished run
 (`done.json`) is skipped, an unfinished one starts over.
 """
 from __future__ import annotations
@@ -20,6 +20,7 @@ import argparse
 import json
 import pathlib
 import sys
+import time
 
 import numpy as np
 import torch
@@ -54,6 +55,8 @@ def run(task: str, seed: int, steps: int, logdir: pathlib.Path, eval_every: int 
     metrics = open(logdir / "metrics.jsonl", "w")
     eval_env = GymEnv(task, seed + 10_000, defaults.mf_max_ep_len)
 
+    clock = [time.time()]
+
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps % eval_every == 0:
@@ -67,8 +70,11 @@ def run(task: str, seed: int, steps: int, logdir: pathlib.Path, eval_every: int 
                         obs, reward, terminated, truncated = eval_env.step(action)
                         total, done = total + reward, terminated or truncated
                     returns.append(total)
+                now = time.time()
                 row = {"step": self.num_timesteps, "eval_return": float(np.mean(returns)),
-                       "eval_return_std": float(np.std(returns))}
+                       "eval_return_std": float(np.std(returns)),
+                       "fps": eval_every / max(now - clock[0], 1e-9)}  # as train.py's: evals included
+                clock[0] = now
                 metrics.write(json.dumps(row) + "\n")
                 metrics.flush()
                 print(f"{task} s{seed} step {self.num_timesteps}: eval {row['eval_return']:.1f}",
