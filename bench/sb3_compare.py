@@ -11,8 +11,9 @@ steps every 50 env steps from env step 1000 on, uniform random actions for the f
 them apart as Spinning Up does). Every 4000 env steps, 10 deterministic episodes on a
 separate env (seed + 10000), at most 1000 env steps each. Each run writes `config.yaml`
 (task, variant `sb3_sac`, seed, eval_every) and `metrics.jsonl` (eval rows with `fps`: env
-steps per second since the last eval) in `<root>/<task>/sb3_sac/s<seed>`, the layout `dreamer.report` reads; a finished run
-(`done.json`) is skipped, an unfinished one starts over.
+steps per second since the last eval) in `<root>/<task>/sb3_sac/s<seed>`, the layout
+`dreamer.report` reads; a finished run (`done.json`) is skipped, an unfinished one starts
+over.
 """
 from __future__ import annotations
 
@@ -55,9 +56,10 @@ def run(task: str, seed: int, steps: int, logdir: pathlib.Path, eval_every: int 
     metrics = open(logdir / "metrics.jsonl", "w")
     eval_env = GymEnv(task, seed + 10_000, defaults.mf_max_ep_len)
 
-    clock = [time.time()]
-
     class Evaluate(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.clock = time.time()
+
         def _on_step(self) -> bool:
             if self.num_timesteps % eval_every == 0:
                 returns = []
@@ -73,8 +75,8 @@ def run(task: str, seed: int, steps: int, logdir: pathlib.Path, eval_every: int 
                 now = time.time()
                 row = {"step": self.num_timesteps, "eval_return": float(np.mean(returns)),
                        "eval_return_std": float(np.std(returns)),
-                       "fps": eval_every / max(now - clock[0], 1e-9)}  # as train.py's: evals included
-                clock[0] = now
+                       "fps": eval_every / max(now - self.clock, 1e-9)}  # as train.py's: evals included
+                self.clock = now
                 metrics.write(json.dumps(row) + "\n")
                 metrics.flush()
                 print(f"{task} s{seed} step {self.num_timesteps}: eval {row['eval_return']:.1f}",

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import csv
 import pathlib
-import shutil
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -30,6 +29,7 @@ from typing import Sequence
 import numpy as np
 
 from dreamer import config as configuration
+from dreamer.checkpoint import atomic_write
 from dreamer.logger import read_metrics
 
 PAPER = pathlib.Path(__file__).resolve().parent / "data" / "paper_table1.csv"
@@ -238,7 +238,7 @@ KEPT_FILES = ("config.yaml", "metrics.jsonl", "done.json")
 
 def keep_runs(root: pathlib.Path, dest: pathlib.Path) -> int:
     """Copy every run's `KEPT_FILES` below `root` to the same place below `dest` (each file
-    written to a temporary name, then renamed); returns the number of runs copied."""
+    written atomically); returns the number of runs copied."""
     count = 0
     for config in sorted(root.rglob("config.yaml")):
         run = config.parent
@@ -248,9 +248,7 @@ def keep_runs(root: pathlib.Path, dest: pathlib.Path) -> int:
         target.mkdir(parents=True, exist_ok=True)
         for name in KEPT_FILES:
             if (run / name).exists():
-                temporary = target / f".{name}.tmp"
-                shutil.copyfile(run / name, temporary)
-                temporary.replace(target / name)
+                atomic_write(target / name, (run / name).read_bytes())
         count += 1
     return count
 
