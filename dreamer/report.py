@@ -37,7 +37,7 @@ PAPER_MF = PAPER.with_name("paper_table1_mf.csv")
 VARIANT_NAMES = {"gru": "Dreamer", "ode": "NODA-Dreamer", "ode_hamiltonian": "NODA-Hamiltonian",
                  "bird": "BIRD", "ode_bird": "NODA-BIRD"}
 MF_NAMES = {"td3": "TD3", "sac": "SAC", "ae_sac": "AE-SAC", "noda_sac": "NODA-SAC",
-            "sb3_sac": "SB3 SAC"}  # sb3_sac: bench/sb3_compare.py's runs
+            "sb3_sac": "SB3 SAC", "sb3_td3": "SB3 TD3"}  # sb3_*: bench/sb3_compare.py
 MF_TASKS = {"gym_inverted_pendulum": "InvertedPendulum", "gym_half_cheetah": "HalfCheetah",
             "gym_hopper": "Hopper", "gym_ant": "Ant", "gym_pendulum": "Pendulum"}
 
