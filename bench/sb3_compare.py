@@ -39,37 +39,47 @@ from dreamer.checkpoint import atomic_write  # noqa: E402
 from envs.gym import GYM_TASKS, GymEnv  # noqa: E402
 
 
-ALGOS = ("sac", "td3")
+def sac_settings(defaults: configuration.Config, env: Any) -> dict[str, Any]:
+    """SAC's own keywords: the fixed entropy coefficient."""
+    return {"ent_coef": defaults.sac_alpha}
+
+
+def td3_settings(defaults: configuration.Config, env: Any) -> dict[str, Any]:
+    """TD3's own keywords: exploration noise (SB3 adds it in [-1, 1] units, then clips),
+    target smoothing and the policy delay."""
+    from stable_baselines3.common.noise import NormalActionNoise
+    action_dim = env.action_space.shape[0]
+    return {"action_noise": NormalActionNoise(np.zeros(action_dim),
+                                              defaults.td3_act_noise * np.ones(action_dim)),
+            "policy_delay": defaults.td3_policy_delay,
+            "target_policy_noise": defaults.td3_target_noise,
+            "target_noise_clip": defaults.td3_noise_clip}
+
+
+# our variant -> (SB3's class name, its algorithm-specific keywords)
+ALGOS = {"sac": ("SAC", sac_settings), "td3": ("TD3", td3_settings)}
 
 
 def make_model(algo: str, env: Any, defaults: configuration.Config, seed: int) -> Any:
     """SB3's `algo` at the Spinning Up settings of our variant of the same name."""
-    from stable_baselines3 import SAC, TD3
-    from stable_baselines3.common.noise import NormalActionNoise
+    import stable_baselines3
 
-    base = SAC if algo == "sac" else TD3
+    class_name, settings = ALGOS[algo]
 
-    class SpinningUp(base):
+    class SpinningUp(getattr(stable_baselines3, class_name)):
         """Random actions for the first `start_steps` env steps, updates from `learning_starts`."""
         start_steps = defaults.mf_start_steps
 
         def _sample_action(self, learning_starts, *args, **kwargs):
             return super()._sample_action(max(learning_starts, self.start_steps), *args, **kwargs)
 
-    common = dict(
-        learning_rate=defaults.mf_lr, buffer_size=defaults.mf_replay_size,
+    return SpinningUp(
+        "MlpPolicy", env, learning_rate=defaults.mf_lr, buffer_size=defaults.mf_replay_size,
         learning_starts=defaults.mf_update_after, batch_size=defaults.mf_batch_size,
         tau=1.0 - defaults.mf_polyak, gamma=defaults.gamma,
         train_freq=(defaults.mf_update_every, "step"), gradient_steps=defaults.mf_update_every,
         policy_kwargs={"net_arch": [defaults.mf_hidden] * defaults.mf_layers},
-        seed=seed, device="cpu", verbose=0)
-    if algo == "sac":
-        return SpinningUp("MlpPolicy", env, ent_coef=defaults.sac_alpha, **common)
-    action_dim = env.action_space.shape[0]  # SB3 adds the noise in [-1, 1] units, then clips
-    noise = NormalActionNoise(np.zeros(action_dim), defaults.td3_act_noise * np.ones(action_dim))
-    return SpinningUp("MlpPolicy", env, action_noise=noise, policy_delay=defaults.td3_policy_delay,
-                      target_policy_noise=defaults.td3_target_noise,
-                      target_noise_clip=defaults.td3_noise_clip, **common)
+        seed=seed, device="cpu", verbose=0, **settings(defaults, env))
 
 
 def run(task: str, seed: int, steps: int, logdir: pathlib.Path, eval_every: int = 4000,
@@ -122,15 +132,12 @@ def run(task: str, seed: int, steps: int, logdir: pathlib.Path, eval_every: int 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=["gym_hopper"])
+    parser.add_argument("--tasks", nargs="+", choices=sorted(GYM_TASKS), default=["gym_hopper"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--root", type=pathlib.Path, default=pathlib.Path("runs/mf_sb3"))
-    parser.add_argument("--algos", nargs="+", choices=ALGOS, default=["sac"])
+    parser.add_argument("--algos", nargs="+", choices=list(ALGOS), default=["sac"])
     args = parser.parse_args(argv)
-    for task in args.tasks:
-        if task not in GYM_TASKS:
-            parser.error(f"--tasks: {task!r} is not a state task; choose from {sorted(GYM_TASKS)}")
     for algo in args.algos:
         for task in args.tasks:
             for seed in args.seeds:
