@@ -14,6 +14,9 @@ takes `sim_updates` extra updates on imagined batches. Imagined transitions that
 task's termination rule (envs/gym.py) end there. Before each phase the simulator's
 prediction error on the newest, not yet trained-on real transitions is logged
 (`heldout_*`), and its normaliser takes in the real states added since the last phase.
+Each generation logs `imagined_off_data`: the fraction of its predicted next states with a
+feature outside the range of every real state seen so far, where the critics' bootstrap
+extrapolates.
 
 Checkpoints (`checkpoint.pt`, atomic) are taken between episodes: networks, optimisers,
 the real replay, counters and every RNG (torch, numpy, the replays', the envs'), so a
@@ -68,6 +71,7 @@ class StateTrainer(LoggedRun):
         self.replay = TransitionReplay(obs_dim, action_dim, config.mf_replay_size, config.seed,
                                        self.device)
         self.simulator = self.sim_opt = self.imagined = None
+        self.real_low = self.real_high = None  # per-feature range of the real states so far
         if self.model_based:
             from models.noda import make_simulator
             with torch.random.fork_rng(devices=[]):  # the agent's random stream is SAC's
@@ -142,7 +146,9 @@ class StateTrainer(LoggedRun):
         if self.model_based:
             self._pending.append(self.heldout_errors(n))
             fresh = self.replay.added - self.counters["normalized"]
-            self.simulator.update_normalizer(self.replay.newest(fresh)["obs"])
+            newest = self.replay.newest(fresh)
+            self.simulator.update_normalizer(newest["obs"])
+            self.track_real_range(newest["obs"], newest["next_obs"])
             self.counters["normalized"] = self.replay.added
         first_step = self.step - n
         for j in range(n):
@@ -162,6 +168,17 @@ class StateTrainer(LoggedRun):
                         self._pending.append({f"imagined_{k}": update[k] for k in
                                               ("critic_loss", "actor_loss", "q_mean")})
                         self.counters["imagined_updates"] += 1
+
+    def track_real_range(self, *states: torch.Tensor) -> None:
+        """Widen the per-feature [real_low, real_high] to real states [N, obs_dim]."""
+        states = [s for s in states if len(s)]
+        if not states:
+            return
+        states = torch.cat(states)
+        low, high = states.min(0).values, states.max(0).values
+        if self.real_low is not None:
+            low, high = torch.minimum(low, self.real_low), torch.maximum(high, self.real_high)
+        self.real_low, self.real_high = low, high
 
     def train_simulator(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """T2 on SAC's real batch."""
@@ -207,6 +224,10 @@ class StateTrainer(LoggedRun):
                 break
             action = self.agent.policy(obs)
         metrics = {"imagined_transitions": torch.tensor(float(added))}
+        if self.real_low is not None:
+            states = self.imagined.newest(added)["next_obs"]
+            outside = (states < self.real_low) | (states > self.real_high)
+            metrics["imagined_off_data"] = outside.any(-1).float().mean()
         if counts:
             metrics["imagine_nfe"] = torch.tensor(cell.stats()["ode_nfe"])
         self.counters["generations"] += 1
@@ -285,3 +306,5 @@ class StateTrainer(LoggedRun):
             self.simulator.load_state_dict(saved["simulator"])
             self.sim_opt.load_state_dict(saved["sim_opt"])
             self.imagined.generator.set_state(saved["imagined_generator"])
+            filled = {k: v[:len(self.replay)] for k, v in self.replay.data.items()}
+            self.track_real_range(filled["obs"], filled["next_obs"])

@@ -38,7 +38,8 @@ def test_debug_run_writes_everything(tmp_path, variant):
     assert {"eval_return", "train_return", "critic_loss", "actor_loss", "q_mean", "fps"} <= tags
     if variant in ("ae_sac", "noda_sac"):
         assert {"sim_loss", "pred_loss", "recon_loss", "reward_loss", "heldout_pred_loss",
-                "heldout_reward_loss", "imagined_transitions", "imagined_critic_loss"} <= tags
+                "heldout_reward_loss", "imagined_transitions", "imagined_critic_loss",
+                "imagined_off_data"} <= tags
     if variant == "noda_sac":
         assert {"ode_nfe", "imagine_nfe"} <= tags
     saved = torch.load(logdir / "checkpoint.pt", weights_only=True)

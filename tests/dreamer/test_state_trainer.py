@@ -110,6 +110,9 @@ def test_model_variant_resumes_and_rebuilds_the_imagined_replay(tmp_path):
     assert len(resumed.imagined) == 0 and resumed.step == 200
     torch.testing.assert_close(resumed.simulator.obs_mean, first.simulator.obs_mean)
     assert torch.equal(params(resumed.simulator), params(first.simulator))
+    # the real states' range is rebuilt from the saved replay: the one the run had tracked
+    assert torch.equal(resumed.real_low, first.real_low)
+    assert torch.equal(resumed.real_high, first.real_high)
     resumed.run()
     assert len(resumed.imagined) > 0 and resumed.step == 300
 
@@ -134,3 +137,26 @@ def test_flush_denormal_sets_how_this_process_computes_denormals(tmp_path, flush
         assert ((denormal * 1.0).item() == 0.0) == flush
     finally:
         torch.set_flush_denormal(False)
+
+
+def test_imagined_off_data_counts_predictions_outside_the_real_range(tmp_path):
+    trainer = StateTrainer(config("noda_sac", sim_rollout=2, model_batch_size=6), tmp_path)
+    while trainer.step < 60:
+        trainer.env_step()
+    filled = trainer.replay.data["obs"][:len(trainer.replay)]
+    trainer.track_real_range(filled, trainer.replay.data["next_obs"][:len(trainer.replay)])
+    assert torch.equal(trainer.real_low, torch.minimum(
+        filled.min(0).values, trainer.replay.data["next_obs"][:60].min(0).values))
+    trainer._pending.clear()
+    trainer.imagine()
+    fraction = trainer._pending[-1]["imagined_off_data"]
+    assert 0.0 <= float(fraction) <= 1.0
+    # a simulator whose every prediction leaves the data: all of them are counted
+    far = trainer.real_high + 100.0
+    trainer.simulator.step = lambda obs, action: (far.expand(len(obs), -1), obs[:, 0] * 0)
+    trainer.imagine()
+    assert float(trainer._pending[-1]["imagined_off_data"]) == 1.0
+    # and none, when the range is widened to hold them
+    trainer.track_real_range(far[None] + 1.0, -far[None])
+    trainer.imagine()
+    assert float(trainer._pending[-1]["imagined_off_data"]) == 0.0
