@@ -210,7 +210,7 @@ class StateTrainer(LoggedRun):
         counts = hasattr(cell, "stats")
         if counts:
             cell.stats()
-        added = 0
+        added = off_data = 0
         for k in range(config.sim_rollout):
             next_obs, reward = self.simulator.step(obs, action)
             done = torch.as_tensor(self.env.terminal(next_obs.cpu().numpy()), device=obs.device)
@@ -219,15 +219,16 @@ class StateTrainer(LoggedRun):
             self.imagined.add_batch({"obs": obs, "action": action, "reward": reward,
                                      "next_obs": next_obs, "done": done.float()})
             added += obs.shape[0]
+            if self.real_low is not None:
+                off_data += int(((next_obs < self.real_low) | (next_obs > self.real_high))
+                                .any(-1).sum())
             obs = next_obs[~done]
             if k + 1 == config.sim_rollout or obs.shape[0] == 0:
                 break
             action = self.agent.policy(obs)
         metrics = {"imagined_transitions": torch.tensor(float(added))}
         if self.real_low is not None:
-            states = self.imagined.newest(added)["next_obs"]
-            outside = (states < self.real_low) | (states > self.real_high)
-            metrics["imagined_off_data"] = outside.any(-1).float().mean()
+            metrics["imagined_off_data"] = torch.tensor(off_data / added)
         if counts:
             metrics["imagine_nfe"] = torch.tensor(cell.stats()["ode_nfe"])
         self.counters["generations"] += 1
@@ -306,5 +307,5 @@ class StateTrainer(LoggedRun):
             self.simulator.load_state_dict(saved["simulator"])
             self.sim_opt.load_state_dict(saved["sim_opt"])
             self.imagined.generator.set_state(saved["imagined_generator"])
-            filled = {k: v[:len(self.replay)] for k, v in self.replay.data.items()}
-            self.track_real_range(filled["obs"], filled["next_obs"])
+            data, size = self.replay.data, len(self.replay)
+            self.track_real_range(data["obs"][:size], data["next_obs"][:size])
