@@ -220,15 +220,15 @@ class StateTrainer(LoggedRun):
                                      "next_obs": next_obs, "done": done.float()})
             added += obs.shape[0]
             if self.real_low is not None:
-                off_data += int(((next_obs < self.real_low) | (next_obs > self.real_high))
-                                .any(-1).sum())
+                off_data = off_data + ((next_obs < self.real_low)  # no host sync here
+                                       | (next_obs > self.real_high)).any(-1).sum()
             obs = next_obs[~done]
             if k + 1 == config.sim_rollout or obs.shape[0] == 0:
                 break
             action = self.agent.policy(obs)
         metrics = {"imagined_transitions": torch.tensor(float(added))}
         if self.real_low is not None:
-            metrics["imagined_off_data"] = torch.tensor(off_data / added)
+            metrics["imagined_off_data"] = torch.as_tensor(off_data / added, dtype=torch.float32)
         if counts:
             metrics["imagine_nfe"] = torch.tensor(cell.stats()["ode_nfe"])
         self.counters["generations"] += 1
