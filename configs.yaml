@@ -10,7 +10,8 @@ defaults:
   seed: 0
   steps: 1000000            # env steps to collect in total
   device: auto              # auto | cpu | cuda | cuda:N
-  precision: "32"           # 32 | bf16 (autocast for the networks; losses stay fp32)
+  precision: "32"           # 32 | bf16 (autocast for the networks; losses stay fp32) | auto:
+                            # bf16 on a GPU with bf16 or a CPU with AVX-512 / AMX, else 32
   channels_last: true       # memory layout of the conv nets
   compile: false            # torch.compile the conv nets
   kernels: auto             # conv kernels: torch (plain layers) | cpu_fast (models/kernels.py) | auto: cpu_fast on CPU
@@ -137,7 +138,7 @@ defaults:
 cpu:
   task: dmc_walker_walk
   steps: 25000
-  precision: bf16
+  precision: auto           # bf16 where the CPU has fast bf16 (AVX-512 / AMX), else fp32
   render_quality: fast
   prefill: 5000
   train_every: 1000

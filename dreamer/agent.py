@@ -11,7 +11,7 @@ from dreamer.behavior import ActorCritic
 from dreamer.config import ConfigError
 from dreamer.objectives import make_objective
 from dreamer.world_model import WorldModel, preprocess
-from models import RSSM, State
+from models import RSSM, State, kernels
 from models.kernels import use_kernels
 
 
@@ -32,6 +32,21 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def fast_bf16(device: torch.device) -> bool:
+    """Whether bf16 autocast runs on fast kernels on `device`: a CUDA GPU with bf16, or a
+    CPU whose oneDNN has bf16 (AVX-512 or AMX; on AVX2 alone bf16 is slower than fp32)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return device.type == "cpu" and kernels.CPU_BF16
+
+
+def resolve_precision(name: str, device: torch.device) -> str:
+    """'auto' -> 'bf16' where `fast_bf16(device)`, else '32'; '32' and 'bf16' unchanged."""
+    if name == "auto":
+        return "bf16" if fast_bf16(device) else "32"
+    return name
+
+
 def make_adam(params: list[nn.Parameter], lr: float, eps: float) -> torch.optim.Adam:
     """Adam with the fused kernel (CPU and CUDA): one kernel for all tensors, not a loop."""
     return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
@@ -47,6 +62,7 @@ class Dreamer(nn.Module):
     def __init__(self, config: Any, action_dim: int, device: torch.device) -> None:
         super().__init__()
         self.config, self.action_dim, self.device = config, action_dim, device
+        self.precision = resolve_precision(config.precision, device)
         self.world_model = WorldModel(config, action_dim)
         self.objective = make_objective(config)
         self.behavior = ActorCritic(config, self.world_model.rssm.feat_size, action_dim,
@@ -69,9 +85,9 @@ class Dreamer(nn.Module):
         self.nonfinite_updates = 0  # consecutive updates skipped for non-finite values
 
     def autocast(self) -> contextlib.AbstractContextManager:
-        """bf16 autocast for the networks when `precision: bf16`."""
+        """bf16 autocast for the networks when `precision` is bf16 (or auto and bf16 is fast)."""
         return torch.autocast(self.device.type, dtype=torch.bfloat16,
-                              enabled=self.config.precision == "bf16")
+                              enabled=self.precision == "bf16")
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """One Dreamer update. batch: image uint8 [B, T, 3, 64, 64], action [B, T, A],

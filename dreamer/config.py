@@ -28,7 +28,7 @@ VARIANTS = PIXEL_VARIANTS + STATE_VARIANTS
 STATE_TASK_PREFIX = "gym_"
 CHOICES = {
     "variant": VARIANTS,
-    "precision": ("32", "bf16"),
+    "precision": ("32", "bf16", "auto"),
     "render_quality": ("paper", "fast"),
     "cell": tuple(CELLS),
     "ode_field": tuple(FIELDS),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import sys
 import time
 from typing import Any, Callable
 
@@ -17,7 +18,7 @@ import torch
 
 from dreamer import checkpoint
 from dreamer import config as configuration
-from dreamer.agent import Dreamer, resolve_device
+from dreamer.agent import Dreamer, fast_bf16, resolve_device, resolve_precision
 from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
 from dreamer.logger import LoggedRun
@@ -79,6 +80,11 @@ class Trainer(LoggedRun):
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.device = resolve_device(config.device)
+        config["precision"] = resolve_precision(config.precision, self.device)  # as run, in config.yaml
+        if config.precision == "bf16" and not fast_bf16(self.device):
+            print(f"warning: precision=bf16 on {self.device.type} without fast bf16 kernels "
+                  f"(a CPU without AVX-512/AMX): slower than --precision 32 or auto",
+                  file=sys.stderr)
         if config.keep_freed_memory:
             keep_freed_memory()
         torch.set_flush_denormal(bool(config.flush_denormal))

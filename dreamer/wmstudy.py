@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from dreamer import config as configuration
-from dreamer.agent import make_adam, resolve_device
+from dreamer.agent import make_adam, resolve_device, resolve_precision
 from dreamer.memory import keep_freed_memory
 from dreamer.checkpoint import atomic_write
 from dreamer.replay import load_episode, sample_chunks, save_episode
@@ -123,7 +123,8 @@ def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int
     for part in parts:  # e.g. "rssm.cell", "encoder"
         model.get_submodule(part).load_state_dict(init.get_submodule(part).state_dict())
     optimizer = make_adam(list(model.parameters()), config.model_lr, config.adam_eps)
-    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.precision == "bf16")
+    bf16 = resolve_precision(config.precision, device) == "bf16"
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16)
     start = time.perf_counter()
     for update in range(updates):
         if probe and probe_every and update % probe_every == 0:

@@ -52,13 +52,19 @@ def _fused_conv_flops(x_shape: Any, w_shape: Any, *args: Any, out_shape: Any = N
 if FUSED:
     register_flop_formula(list(FUSED.values()))(_fused_conv_flops)
 
+# Whether this CPU runs bf16 on oneDNN's fast kernels: AVX-512 (BW, VL, DQ), AMX or
+# AVX-NE-CONVERT. Elsewhere (e.g. AVX2 only) bf16 matmuls and convs take reference kernels,
+# many times slower than fp32, and the fused op below raises.
+CPU_BF16 = torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+FUSED_BF16 = bool(FUSED) and CPU_BF16
+
 
 def conv_act(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, stride: int,
              transposed: bool, relu: bool) -> torch.Tensor:
     """relu(conv(x)) (or conv(x)), no padding; one oneDNN kernel for bf16 on CPU (in fp32 the
     fused kernel gained nothing, and for a transposed conv it was slower). Under torch.compile the plain ops: Inductor fuses them itself."""
     cpu_bf16 = x.device.type == "cpu" and x.dtype == torch.bfloat16
-    if relu and cpu_bf16 and FUSED and not torch.compiler.is_compiling():
+    if relu and cpu_bf16 and FUSED_BF16 and not torch.compiler.is_compiling():
         padding = [[0, 0], [0, 0]] if transposed else [[0, 0]]  # (output_)padding
         return FUSED[transposed].default(x, weight, bias, *padding, [stride] * 2, [1, 1], 1,
                                          "relu", [], "")

@@ -3,9 +3,9 @@ import copy
 import pytest
 import torch
 
-from dreamer.agent import Dreamer
+from dreamer.agent import Dreamer, resolve_precision
 from dreamer.world_model import preprocess
-from models import RSSM
+from models import RSSM, kernels
 
 
 @pytest.mark.parametrize("variant", ["gru", "ode", "ode_hamiltonian", "bird", "ode_bird",
@@ -76,6 +76,19 @@ def test_act_is_the_same_policy_for_both_training_precisions(make_config):
         actions.append(agent.act(image, None, explore=False)[0])
     assert actions[1].dtype == torch.float32
     torch.testing.assert_close(actions[1], actions[0], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_precision_auto_autocasts_only_where_bf16_is_fast(fast, make_config, monkeypatch):
+    """auto -> bf16 on a CPU with oneDNN bf16 (AVX-512 / AMX), fp32 on one without (where
+    bf16 runs on reference kernels); an explicit 32 or bf16 is kept either way."""
+    monkeypatch.setattr(kernels, "CPU_BF16", fast)
+    cpu = torch.device("cpu")
+    assert resolve_precision("auto", cpu) == ("bf16" if fast else "32")
+    assert (resolve_precision("32", cpu), resolve_precision("bf16", cpu)) == ("32", "bf16")
+    agent = Dreamer(make_config(precision="auto"), 2, cpu)
+    with agent.autocast():
+        assert torch.is_autocast_enabled("cpu") == fast
 
 
 def test_bf16_update_is_finite_and_close_to_fp32(make_config, batch_for):

@@ -161,3 +161,14 @@ def test_auto_uses_the_fast_kernels_on_cpu_only():
     assert not fast_kernels_wanted("torch", torch.device("cpu"))
     with pytest.raises(ValueError, match="kernels='x'"):
         fast_kernels_wanted("x", torch.device("cpu"))
+
+
+def test_bf16_convs_without_onednn_bf16_take_the_plain_path(monkeypatch):
+    """On a CPU whose oneDNN has no bf16 convolutions (AVX2 only) the fused op would raise;
+    FastConv then computes the plain conv in bf16, with the same result as torch's."""
+    import models.kernels as kernels
+    monkeypatch.setattr(kernels, "FUSED_BF16", False)
+    torch.manual_seed(0)
+    conv, ref = (net.to(torch.bfloat16) for net in pair("conv", torch.nn.Conv2d, 3, 8, 4, True))
+    x = torch.randn(3, 3, 10, 10, dtype=torch.bfloat16)
+    torch.testing.assert_close(conv(x), ref(x))
