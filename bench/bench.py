@@ -28,7 +28,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from dreamer import config as configuration  # noqa: E402
-from dreamer.agent import Dreamer  # noqa: E402
+from dreamer.agent import Dreamer, fast_bf16  # noqa: E402
 from dreamer.checkpoint import atomic_write  # noqa: E402
 from dreamer.memory import keep_freed_memory  # noqa: E402
 from dreamer.trainer import run_episode  # noqa: E402
@@ -277,6 +277,9 @@ def main() -> int:
     name = torch.cuda.get_device_name() if device.type == "cuda" else platform.processor() or "cpu"
     print(f"device: {device} ({name}), torch {torch.__version__}, threads {torch.get_num_threads()}",
           flush=True)
+    if not fast_bf16(device):
+        print("warning: no fast bf16 kernels on this device (a CPU without AVX-512/AMX): the bf16 "
+              "rows run on reference kernels, many times slower than fp32", flush=True)
     # As train.py runs by default: freed memory stays in the process (dreamer/memory.py).
     kept = configuration.compose(["defaults"]).keep_freed_memory and keep_freed_memory()
     results: dict[str, Any] = {"device": f"{device} ({name})", "torch": torch.__version__,

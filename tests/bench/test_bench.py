@@ -4,9 +4,17 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+import torch
+
+from dreamer.agent import fast_bf16
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.skipif(not fast_bf16(torch.device("cpu")),
+                    reason="the bench times bf16, which runs on reference kernels on a CPU "
+                           "without AVX-512/AMX (many times slower than fp32: past the time limit)")
 def test_quick_bench_writes_every_figure(tmp_path):
     out = tmp_path / "results.json"
     result = subprocess.run([sys.executable, str(ROOT / "bench" / "bench.py"), "--quick",
