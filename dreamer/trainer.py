@@ -18,7 +18,7 @@ import torch
 
 from dreamer import checkpoint
 from dreamer import config as configuration
-from dreamer.agent import Dreamer, fast_bf16, resolve_device, resolve_precision
+from dreamer.agent import Dreamer, fast_bf16, resolve_device
 from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
 from dreamer.logger import LoggedRun
@@ -80,11 +80,6 @@ class Trainer(LoggedRun):
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.device = resolve_device(config.device)
-        config["precision"] = resolve_precision(config.precision, self.device)  # as run, in config.yaml
-        if config.precision == "bf16" and not fast_bf16(self.device):
-            print(f"warning: precision=bf16 on {self.device.type} without fast bf16 kernels "
-                  f"(a CPU without AVX-512/AMX): slower than --precision 32 or auto",
-                  file=sys.stderr)
         if config.keep_freed_memory:
             keep_freed_memory()
         torch.set_flush_denormal(bool(config.flush_denormal))
@@ -92,6 +87,10 @@ class Trainer(LoggedRun):
         self.eval_env = make_env(config, config.seed + 10_000)
         self.env.reset()  # renders once: a broken GL setup fails here, before any write
         self.agent = Dreamer(config, self.env.action_dim, self.device)  # also before any write
+        config["precision"] = self.agent.precision  # auto resolved: config.yaml says what ran
+        if config.precision == "bf16" and not fast_bf16(self.device):
+            print(f"warning: precision=bf16 on {self.device.type} without fast bf16 kernels "
+                  f"(on CPU: no AVX-512/AMX): slower than --precision 32 or auto", file=sys.stderr)
         self.logdir.mkdir(parents=True, exist_ok=True)
         configuration.save(config, self.logdir / "config.yaml")
         self.replay = Replay(self.logdir / "replay", config.replay_ram_steps)
