@@ -27,7 +27,6 @@ are then the paper's in raw units. Rewards are not normalised.
 """
 from __future__ import annotations
 
-import inspect
 from typing import Any
 
 import torch
@@ -37,11 +36,6 @@ from models.ode import HamiltonianField, MLPField, ODECell
 
 STD_FLOOR = 1e-2  # features that never move (Ant's contact forces) stay at ~0, not 0/0
 TRANSITIONS = ("ode", "mlp")
-
-
-def _field_kwargs(cls: type, init: str) -> dict[str, str]:
-    """`init=` only where models.ode supports it (it was added while this file was new)."""
-    return {"init": init} if "init" in inspect.signature(cls).parameters else {}
 
 
 class ResidualMLP(nn.Module):
@@ -116,10 +110,10 @@ class StateSimulator(nn.Module):
         self.reward_head = reward_mlp(latent + action_dim, hidden)
         if transition == "mlp" or ode_field == "mlp":
             field: nn.Module = MLPField(latent, action_dim, ode_hidden, ode_layers, ode_act,
-                                        **_field_kwargs(MLPField, ode_init))
+                                        init=ode_init)
         elif ode_field == "hamiltonian":
             field = HamiltonianField(latent // 2, action_dim, ode_hidden, ode_layers, ode_act,
-                                     **_field_kwargs(HamiltonianField, ode_init))
+                                     init=ode_init)
         else:
             raise ValueError(f"unknown ode_field {ode_field!r}; allowed: mlp, hamiltonian")
         self.transition: nn.Module = (
