@@ -187,21 +187,23 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
 
 def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
     """One panel per task, one line per variant: mean over the seeds that reached each step,
-    with a std band; solid while all seeds are in, dotted (n in the legend) after."""
+    with a std band; solid while all seeds are in, dotted (n in the legend) after. A variant
+    has one colour in every panel; returns `out / "curves.png"`."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     tasks = sorted({r.task for r in runs})
     paper = {**paper_values(), **paper_values(PAPER_MF)}
+    colors = {v: f"C{i}" for i, v in enumerate(sorted({r.variant for r in runs}))}
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.5), squeeze=False)
     for axis, task in zip(axes[0], tasks):
         by_variant: dict[str, list[RunCurve]] = defaultdict(list)
         for run in runs:
             if run.task == task and len(run.steps):
                 by_variant[run.variant].append(run)
-        for index, (variant, curves) in enumerate(sorted(by_variant.items())):
-            color = f"C{index}"
+        for variant, curves in sorted(by_variant.items()):
+            color = colors[variant]
             steps = np.unique(np.concatenate([c.steps for c in curves]))
             stats = [[c.returns[c.steps == s][0] for c in curves if s in c.steps] for s in steps]
             mean = np.array([np.mean(v) for v in stats])

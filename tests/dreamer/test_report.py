@@ -53,6 +53,20 @@ def test_report_writes_markdown_csv_and_one_panel_per_task(tmp_path):
         assert image.width == 450 * 2  # 4.5 inches x 100 dpi per task panel, 2 tasks
 
 
+def test_a_variant_has_one_colour_in_every_panel(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+    make_run(tmp_path / "runs", "dmc_walker_walk", "gru", 0, [1, 10])
+    make_run(tmp_path / "runs", "dmc_walker_walk", "ode", 0, [2, 30])
+    make_run(tmp_path / "runs", "dmc_hopper_stand", "ode", 0, [7, 8])  # no gru here
+    saved = []
+    monkeypatch.setattr(Figure, "savefig", lambda figure, *a, **k: saved.append(figure))
+    report.plot_curves(report.load_runs(tmp_path / "runs"), tmp_path)
+    colours = [{line.get_label().split(" (")[0]: line.get_color() for line in axis.get_lines()
+                if not line.get_label().startswith("_")} for axis in saved[0].axes]
+    assert set(colours[0]) == {"NODA-Dreamer"} and set(colours[1]) == {"Dreamer", "NODA-Dreamer"}
+    assert colours[0]["NODA-Dreamer"] == colours[1]["NODA-Dreamer"] != colours[1]["Dreamer"]
+
+
 def test_paper_reference_values_are_kept_as_data():
     values = report.paper_values()
     assert values[("dmc_walker_walk", "ode")] == (764.9, 146.9)
