@@ -6,7 +6,9 @@
 
 Each run lives in `<root>/<task>/<variant>/s<seed>`. A run whose `done.json` says it reached
 the requested steps is skipped; any other is started, and resumes from its checkpoint if it
-has one. Local runs share the machine's cores evenly (OMP_NUM_THREADS = cores / jobs).
+has one. Local runs get `--threads` intra-op threads each (OMP_NUM_THREADS); by default the
+OMP_NUM_THREADS the sweep was started with, else the machine's cores shared evenly (cores /
+jobs), so that two sweeps started side by side with OMP_NUM_THREADS=1 use a core each.
 Any other `--key value` is a config override passed to every run (e.g. `--eval_episodes 10
 --precision 32`); overrides and variants are checked before any run starts.
 """
@@ -59,8 +61,19 @@ def run_local(command: list[str], threads: int, log: pathlib.Path) -> int:
                               env=env).returncode
 
 
-def launch_local(jobs: list[tuple[Run, list[str]]], parallel: int) -> dict[Run, int]:
-    threads = max(1, (os.cpu_count() or 1) // parallel)
+def local_threads(requested: int | None, parallel: int, environ: dict[str, str] | None = None,
+                  cores: int | None = None) -> int:
+    """Intra-op threads per local run: `requested`, else a positive integer OMP_NUM_THREADS
+    in `environ` (the sweep's own environment), else `cores` // `parallel` (at least 1)."""
+    if requested is not None:
+        return requested
+    inherited = (os.environ if environ is None else environ).get("OMP_NUM_THREADS", "")
+    if inherited.isdigit() and int(inherited) > 0:
+        return int(inherited)
+    return max(1, (cores or os.cpu_count() or 1) // parallel)
+
+
+def launch_local(jobs: list[tuple[Run, list[str]]], parallel: int, threads: int) -> dict[Run, int]:
     with concurrent.futures.ThreadPoolExecutor(parallel) as pool:
         futures = {run: pool.submit(run_local, command, threads, run.logdir / "train.log")
                    for run, command in jobs}
@@ -92,10 +105,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--root", type=pathlib.Path, required=True)
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--jobs", type=int, default=1, help="local: runs at a time")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="local: intra-op threads per run (default: $OMP_NUM_THREADS, "
+                             "else cores / jobs)")
     parser.add_argument("--address", default=None, help="ray: cluster address (default: local)")
     parser.add_argument("--cpus-per-run", type=float, default=1.0)
     parser.add_argument("--gpus-per-run", type=float, default=0.0, help="ray: may be a fraction")
     args, extra = parser.parse_known_args(argv)
+    for name in ("jobs", "threads"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            print(f"error: --{name} must be a positive integer, got {value}", file=sys.stderr)
+            return 2
     try:  # the runs would refuse them one by one: say it once, before any starts
         configuration.parse_overrides(extra, configuration.load_blocks()["defaults"])
     except configuration.ConfigError as error:
@@ -107,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"sweep: {len(runs)} runs, {len(runs) - len(todo)} finished, {len(todo)} to run "
           f"({args.backend})", flush=True)
     if args.backend == "local":
-        codes = launch_local(todo, max(1, args.jobs))
+        codes = launch_local(todo, args.jobs, local_threads(args.threads, args.jobs))
     else:
         codes = launch_ray(todo, args.address, args.cpus_per_run, args.gpus_per_run)
     failed = [run for run, code in codes.items() if code != 0]

@@ -31,6 +31,23 @@ def test_bad_override_or_variant_is_refused_before_any_run(tmp_path, capsys):
     assert not any(tmp_path.iterdir())  # nothing written
 
 
+def test_threads_per_local_run():
+    assert sweep.local_threads(3, 2, {"OMP_NUM_THREADS": "1"}, 8) == 3  # --threads wins
+    assert sweep.local_threads(None, 1, {"OMP_NUM_THREADS": "1"}, 8) == 1  # inherited
+    assert sweep.local_threads(None, 2, {}, 8) == 4  # the cores shared evenly
+    assert sweep.local_threads(None, 4, {"OMP_NUM_THREADS": "x"}, 2) == 1  # at least 1
+
+
+def test_nonpositive_jobs_or_threads_are_refused(tmp_path, capsys):
+    args = ["--tasks", "dmc_cartpole_balance", "--variants", "gru", "--steps", "200",
+            "--root", str(tmp_path)]
+    assert sweep.main([*args, "--threads", "0"]) == 2
+    assert "--threads must be a positive integer, got 0" in capsys.readouterr().err
+    assert sweep.main([*args, "--jobs", "-1"]) == 2
+    assert "--jobs must be a positive integer, got -1" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
 def tiny_sweep(root, backend_args):
     return sweep.main(["--tasks", "dmc_cartpole_balance", "--variants", "gru",
                        "--seeds", "0", "1", "--steps", "200", "--configs", "defaults", "debug",
