@@ -118,7 +118,9 @@ defaults:
   td3_policy_delay: 2
   # NODA-SAC / AE-SAC (Algorithms NODA-SAC, G, T2 of the paper's appendix). The simulator
   # also reads ode_dof (latent 2K), ode_field, ode_method, ode_rtol, ode_atol, ode_tau,
-  # ode_layers, ode_act, ode_init; the variant blocks set the solver keys.
+  # ode_steps, ode_adjoint, ode_damping, ode_layers, ode_act, ode_init (its width is
+  # sim_ode_hidden; ode_initial is the pixel RSSM's and must stay `state`); the variant
+  # blocks set the solver keys.
   sim_transition: ode       # ode: NODA | mlp: AE (u' = MLP([u, a]))
   sim_hidden: 128           # encoder / decoder / reward width (authors' simulator_hidden_dim)
   sim_layers: 3             # encoder / decoder hidden layers (authors: 1 + 2 residual)

@@ -202,6 +202,9 @@ def validate(config: Config) -> None:
             raise ConfigError(f"action_repeat={config.action_repeat} is not supported by "
                               f"state variant {config.variant!r} (the paper's MuJoCo runs "
                               f"repeat no actions); use 1")
+        if config.ode_initial != "state":
+            raise ConfigError(f"ode_initial={config.ode_initial!r} is for the pixel RSSM; the "
+                              f"state simulator integrates u = f(s) itself; use state")
         if config.variant in ("ae_sac", "noda_sac") and config.ode_dof == 0:
             raise ConfigError(f"ode_dof=0: variant {config.variant!r} needs K > 0 "
                               f"(the simulator's latent is 2K)")

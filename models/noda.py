@@ -87,7 +87,9 @@ class StateSimulator(nn.Module):
 
     `latent` = 2K; `hidden`, `layers`: encoder / decoder / reward widths and the encoder's
     and decoder's hidden-layer count; `ode_*`: the field (also AE's MLP: `ode_hidden`,
-    `ode_layers`, `ode_act`, `ode_init`); `mu` weighs state against reward loss.
+    `ode_layers`, `ode_act`, `ode_init`; `ode_steps`: steps per interval of a fixed-step
+    method; `ode_adjoint`: gradients by the adjoint; `ode_damping`: the Hamiltonian field's
+    learned damping); `mu` weighs state against reward loss.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, *, latent: int, hidden: int, layers: int,
@@ -95,7 +97,8 @@ class StateSimulator(nn.Module):
                  ode_rtol: float = 1e-7, ode_atol: float = 1e-7, ode_tau: float = 0.1,
                  ode_hidden: int = 200, ode_layers: int = 2, ode_act: str = "tanh",
                  ode_init: str = "orthogonal", mu: float = 0.5,
-                 ode_backend: str = "native") -> None:
+                 ode_backend: str = "native", ode_steps: int = 1, ode_adjoint: bool = False,
+                 ode_damping: bool = False) -> None:
         super().__init__()
         if transition not in TRANSITIONS:
             raise ValueError(f"unknown transition {transition!r}; allowed: {', '.join(TRANSITIONS)}")
@@ -113,12 +116,12 @@ class StateSimulator(nn.Module):
                                         init=ode_init)
         elif ode_field == "hamiltonian":
             field = HamiltonianField(latent // 2, action_dim, ode_hidden, ode_layers, ode_act,
-                                     init=ode_init)
+                                     damping=ode_damping, init=ode_init)
         else:
             raise ValueError(f"unknown ode_field {ode_field!r}; allowed: mlp, hamiltonian")
         self.transition: nn.Module = (
-            ODECell(field, latent, ode_tau, ode_method, 1, ode_rtol, ode_atol,
-                    backend=ode_backend)
+            ODECell(field, latent, ode_tau, ode_method, ode_steps, ode_rtol, ode_atol,
+                    adjoint=ode_adjoint, backend=ode_backend)
             if transition == "ode" else MLPTransition(field))
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
         self.register_buffer("obs_var", torch.ones(obs_dim))
@@ -199,7 +202,7 @@ class StateSimulator(nn.Module):
 def make_simulator(config: Any, obs_dim: int, action_dim: int) -> StateSimulator:
     """A StateSimulator from config keys: sim_transition, ode_dof (K > 0: latent 2K),
     sim_hidden, sim_layers, ode_field, ode_method, ode_rtol, ode_atol, ode_tau, ode_hidden,
-    ode_layers, ode_act, ode_init, sim_mu, ode_backend."""
+    ode_layers, ode_act, ode_init, sim_mu, ode_backend, ode_steps, ode_adjoint, ode_damping."""
     dof = int(config.ode_dof)
     if dof <= 0:
         raise ValueError(f"ode_dof must be > 0 for the state simulator (latent 2K), got {dof}")
@@ -211,4 +214,5 @@ def make_simulator(config: Any, obs_dim: int, action_dim: int) -> StateSimulator
         ode_tau=float(config.ode_tau), ode_hidden=int(config.ode_hidden),
         ode_layers=int(config.ode_layers), ode_act=str(config.ode_act),
         ode_init=str(config.ode_init), mu=float(config.sim_mu),
-        ode_backend=str(config.ode_backend))
+        ode_backend=str(config.ode_backend), ode_steps=int(config.ode_steps),
+        ode_adjoint=bool(config.ode_adjoint), ode_damping=bool(config.ode_damping))

@@ -75,6 +75,7 @@ def test_hamiltonian_field_and_kill_9_resume(tmp_path):
     (["--task", "gym_hoper", "--variant", "sac"], "did you mean gym_hopper"),
     (["--variant", "sac", "--action_repeat", "2"], "action_repeat=2"),
     (["--variant", "noda_sac", "--ode_dof", "0"], "ode_dof=0"),
+    (["--variant", "noda_sac", "--ode_initial", "input"], "ode_initial='input' is for the pixel"),
     (["--variant", "noda_sac", "--sim_transition", "gru"], "sim_transition='gru'"),
     (["--variant", "sac", "--mf_polyak", "1.5"], "mf_polyak=1.5"),
     (["--variant", "sac", "--mf_batch_size", "0"], "mf_batch_size=0"),
