@@ -134,6 +134,8 @@ defaults:
   sim_rollout: 10           # N3: model steps per generation (authors' imagine_step = 10)
   sim_updates: 1            # SAC updates on imagined batches per generation (Algorithm 1: 1)
   sim_buffer_size: 1000000  # D_m, imagined transitions kept (authors: = the replay size)
+  sim_checkpoint_imagined: false  # true: checkpoints hold D_m too, so a resume is exact (Hopper
+                            #   at 1e6: ~110 MB more per checkpoint); false: D_m is rebuilt
   sim_real_updates: true    # false: SAC trains on imagined batches only (authors' SSAC.py)
 
 # Smaller networks and batches: trains in about 15 minutes on a 2-core laptop CPU.

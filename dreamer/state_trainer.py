@@ -21,8 +21,11 @@ extrapolates.
 Checkpoints (`checkpoint.pt`, atomic) are taken between episodes: networks, optimisers,
 the real replay, counters and every RNG (torch, numpy, the replays', the envs'), so a
 killed run resumes from its last checkpoint as if it had not stopped. The imagined replay
-is not saved: it is rebuilt by one generation right after the first (real-batch) update
-after a resume, before any imagined update.
+D_m is saved with `sim_checkpoint_imagined: true` (then a model-based resume is exact too);
+by default it is not (at 1e6 transitions it would dominate every checkpoint): it is then
+rebuilt by one generation right after the first (real-batch) update after a resume, before
+any imagined update, and the resumed run draws its imagined batches from that generation
+and the ones after it, not from the older ones the killed run held.
 """
 from __future__ import annotations
 
@@ -289,7 +292,10 @@ class StateTrainer(LoggedRun):
         if self.model_based:
             state["simulator"] = self.simulator.state_dict()
             state["sim_opt"] = self.sim_opt.state_dict()
-            state["imagined_generator"] = self.imagined.generator.get_state()
+            if self.config.sim_checkpoint_imagined:
+                state["imagined"] = self.imagined.state_dict()  # its generator included
+            else:
+                state["imagined_generator"] = self.imagined.generator.get_state()
         checkpoint.save(self.logdir / "checkpoint.pt", state)
         self.counters["last_checkpoint"] = self.step  # only once it is on disk
 
@@ -306,6 +312,9 @@ class StateTrainer(LoggedRun):
         if self.model_based:
             self.simulator.load_state_dict(saved["simulator"])
             self.sim_opt.load_state_dict(saved["sim_opt"])
-            self.imagined.generator.set_state(saved["imagined_generator"])
+            if "imagined" in saved:
+                self.imagined.load_state_dict(saved["imagined"])
+            else:
+                self.imagined.generator.set_state(saved["imagined_generator"])
             data, size = self.replay.data, len(self.replay)
             self.track_real_range(data["obs"][:size], data["next_obs"][:size])

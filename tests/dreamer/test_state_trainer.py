@@ -74,9 +74,10 @@ class Killed(Exception):
     pass
 
 
-@pytest.mark.parametrize("variant", ["sac", "td3"])
-def test_resume_from_a_checkpoint_is_the_uninterrupted_run(tmp_path, variant):
-    settings = {"steps": 400, "checkpoint_every": 100}
+@pytest.mark.parametrize("variant, extra", [
+    ("sac", {}), ("td3", {}), ("noda_sac", {"sim_checkpoint_imagined": True})])
+def test_resume_from_a_checkpoint_is_the_uninterrupted_run(tmp_path, variant, extra):
+    settings = {"steps": 400, "checkpoint_every": 100, **extra}
     straight = StateTrainer(config(variant, **settings), tmp_path / "a")
     straight.run()
     crashing = StateTrainer(config(variant, **settings), tmp_path / "b")
@@ -96,6 +97,10 @@ def test_resume_from_a_checkpoint_is_the_uninterrupted_run(tmp_path, variant):
     assert resumed.counters == straight.counters
     assert torch.equal(params(resumed.agent.actor), params(straight.agent.actor))
     assert torch.equal(params(resumed.agent.critics), params(straight.agent.critics))
+    if resumed.model_based:  # the simulator and D_m too
+        assert torch.equal(params(resumed.simulator), params(straight.simulator))
+        assert len(resumed.imagined) == len(straight.imagined) > 0
+        assert torch.equal(resumed.imagined.data["obs"], straight.imagined.data["obs"])
     rows = [r["step"] for r in read_metrics(tmp_path / "b" / "metrics.jsonl")
             if "eval_return" in r]
     assert rows == sorted(set(rows)) == [200, 400]
