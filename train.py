@@ -8,7 +8,8 @@ Pixel (dmc_*) tasks take the variants gru, ode, ode_hamiltonian, bird, ode_bird,
 dreamer_window; state (gym_*) tasks take sac, td3, ae_sac, noda_sac.
 
 Any key of configs.yaml can be set as `--key value`. Rerunning the same command resumes
-the run in its logdir. Errors in the arguments exit with code 2 before anything is written.
+the run in its logdir. Errors in the arguments exit with code 2 before anything is written;
+a logdir that another process is training is refused with code 75 (dreamer/runlock.py).
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import pathlib
 import sys
 
 from dreamer import config as configuration
+from dreamer import runlock
 
 # Keys that may change when a run resumes; any other difference is refused.
 RESUMABLE_CHANGES = ("steps", "device", "log_every", "video_every", "checkpoint_every",
@@ -94,7 +96,15 @@ def main(argv: list[str] | None = None) -> int:
         from dreamer.agents import make_trainer, trainer_module
         family = trainer_module(config.variant)  # Dreamer's trainer or the state trainer
         NonFiniteError = family.NonFiniteError
-        trainer = make_trainer(config, logdir)
+        lock = runlock.acquire(logdir)  # one process per run folder, held until the end
+        try:
+            trainer = make_trainer(config, logdir)
+        except BaseException:
+            lock.release(discard=True)  # a refused start leaves no folder behind
+            raise
+    except runlock.RunBusy as error:
+        print(f"error: {error}", file=sys.stderr)
+        return runlock.BUSY_EXIT
     except (configuration.ConfigError, RenderingError, TaskError, WriteError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -115,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}; the last checkpoint (env step "
               f"{trainer.counters['last_checkpoint']}) is intact", file=sys.stderr)
         return 1
+    finally:
+        lock.release()
     print(f"done: {logdir} ({trainer.step} env steps, {trainer.counters['updates']} updates)")
     return 0
 

@@ -5,10 +5,12 @@
     python -m dreamer.sweep ... --backend ray --address auto --cpus-per-run 4 --gpus-per-run 0.25
 
 Each run lives in `<root>/<task>/<variant>/s<seed>`. A run whose `done.json` says it reached
-the requested steps is skipped; any other is started, and resumes from its checkpoint if it
-has one. Local runs get `--threads` intra-op threads each (OMP_NUM_THREADS); by default the
-OMP_NUM_THREADS the sweep was started with, else the machine's cores shared evenly (cores /
-jobs), so that two sweeps started side by side with OMP_NUM_THREADS=1 use a core each.
+the requested steps is skipped; so is one that another process is training (its `run.lock`
+held, dreamer/runlock.py), so that two sweeps started side by side on one root share its
+runs; any other is started, and resumes from its checkpoint if it has one. Local runs get
+`--threads` intra-op threads each (OMP_NUM_THREADS); by default the OMP_NUM_THREADS the
+sweep was started with, else the machine's cores shared evenly (cores / jobs), so that two
+sweeps started side by side with OMP_NUM_THREADS=1 use a core each.
 Any other `--key value` is a config override passed to every run (e.g. `--eval_episodes 10
 --precision 32`); overrides and variants are checked before any run starts.
 """
@@ -25,6 +27,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from dreamer import config as configuration
+from dreamer import runlock
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -53,7 +56,10 @@ def is_finished(run: Run, steps: int) -> bool:
 
 
 def run_local(command: list[str], threads: int, log: pathlib.Path) -> int:
-    """Run one training command to completion; its output goes to `log`."""
+    """Run one training command to completion; its output goes to `log` (in the run's
+    folder). A run another process is training (its lock held) is not started: BUSY_EXIT."""
+    if runlock.holder(log.parent) is not None:
+        return runlock.BUSY_EXIT
     log.parent.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
     with open(log, "a") as out:
@@ -131,10 +137,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         codes = launch_local(todo, args.jobs, local_threads(args.threads, args.jobs))
     else:
         codes = launch_ray(todo, args.address, args.cpus_per_run, args.gpus_per_run)
-    failed = [run for run, code in codes.items() if code != 0]
+    busy = [run for run, code in codes.items() if code == runlock.BUSY_EXIT]
+    failed = [run for run, code in codes.items() if code not in (0, runlock.BUSY_EXIT)]
+    for run in busy:
+        print(f"skipped: {run.logdir} (another process is training it)")
     for run in failed:
         print(f"failed (exit {codes[run]}): {run.logdir} (see {run.logdir / 'train.log'})")
-    print(f"sweep: {len(codes) - len(failed)} completed, {len(failed)} failed")
+    print(f"sweep: {len(codes) - len(failed) - len(busy)} completed, {len(failed)} failed, "
+          f"{len(busy)} skipped (busy elsewhere)")
     return 1 if failed else 0
 
 

@@ -89,6 +89,20 @@ def test_bad_input_exits_2_before_writing(tmp_path, args, message):
     assert not logdir.exists()
 
 
+def test_a_run_folder_in_use_is_refused_with_75_before_writing(tmp_path):
+    from dreamer import runlock
+    logdir = tmp_path / "run"
+    lock = runlock.acquire(logdir)  # another process training this folder
+    try:
+        run = train("--configs", "defaults", "debug", "--variant", "sac", "--logdir", str(logdir))
+    finally:
+        lock.release()
+    assert run.returncode == runlock.BUSY_EXIT == 75, run.stdout + run.stderr
+    assert f"{logdir} is being trained by another process (pid {os.getpid()})" in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
+    assert [p.name for p in logdir.iterdir()] == [runlock.LOCK_NAME]  # nothing else written
+
+
 def test_help_lists_the_state_tasks_and_variants():
     run = train("--help")
     assert run.returncode == 0

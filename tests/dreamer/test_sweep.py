@@ -78,3 +78,19 @@ def test_ray_backend_on_a_local_instance(tmp_path):
     finally:
         ray.shutdown()
     check_completed(tmp_path)
+
+
+def test_a_run_another_process_trains_is_skipped(tmp_path, capsys):
+    from dreamer import runlock
+    busy = tmp_path / "dmc_cartpole_balance" / "gru" / "s0"
+    lock = runlock.acquire(busy)  # as if another sweep's train.py held it
+    try:
+        assert tiny_sweep(tmp_path, ["--jobs", "1"]) == 0
+    finally:
+        lock.release()
+    out = capsys.readouterr().out
+    assert f"skipped: {busy} (another process is training it)" in out
+    assert "1 completed, 0 failed, 1 skipped (busy elsewhere)" in out
+    assert not (busy / "train.log").exists() and not (busy / "done.json").exists()
+    done = tmp_path / "dmc_cartpole_balance" / "gru" / "s1" / "done.json"
+    assert json.loads(done.read_text())["step"] == 200

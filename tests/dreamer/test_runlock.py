@@ -1,0 +1,37 @@
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from dreamer import runlock
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def test_second_lock_is_refused_with_the_holders_pid(tmp_path):
+    logdir = tmp_path / "a" / "run"
+    lock = runlock.acquire(logdir)
+    assert runlock.holder(logdir) == str(os.getpid())
+    with pytest.raises(runlock.RunBusy, match=rf"{logdir} is being trained by another "
+                                              rf"process \(pid {os.getpid()}\)"):
+        runlock.acquire(logdir, attempts=2, wait_s=0.0)
+    lock.release()
+    assert runlock.holder(logdir) is None  # the file stays; the lock does not
+    runlock.acquire(logdir).release()
+
+
+def test_a_killed_holder_leaves_no_lock(tmp_path):
+    code = ("import pathlib, os, signal; from dreamer import runlock; "
+            f"runlock.acquire(pathlib.Path({str(tmp_path)!r})); os.kill(os.getpid(), signal.SIGKILL)")
+    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT)
+    assert result.returncode == -9 and (tmp_path / runlock.LOCK_NAME).exists()
+    assert runlock.holder(tmp_path) is None
+
+
+def test_discarding_removes_only_what_acquire_created(tmp_path):
+    (tmp_path / "kept").mkdir()
+    lock = runlock.acquire(tmp_path / "kept" / "new" / "run")
+    lock.release(discard=True)
+    assert list(tmp_path.iterdir()) == [tmp_path / "kept"] and not any((tmp_path / "kept").iterdir())
