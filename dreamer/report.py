@@ -7,7 +7,9 @@ each run's evaluation at `--step` (the last one at or before it, within one `eva
 and writes `table.md`, `table.csv`, `holds.md` and `curves.png` to `--out`. std is over
 seeds (ddof 0). `holds.md` is issue #18's criterion per run: does the mean of its last three
 evaluations (up to `--step`) reach `--hold` (0.8) of its best evaluation?
-The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers.
+The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers, and
+DreamerV1's published scores (`dreamer/data/dreamerv1_scores.csv`: ~100k, 500k, 1M env steps)
+as black diamonds and, where one lies within a factor 1.25 of `--step`, a table row.
 Runs of the state variants on gym_* tasks (the paper's model-free half) get a second table
 in `table.md` in the paper's layout (TD3, SAC, AE-SAC, NODA-SAC x InvertedPendulum,
 HalfCheetah, Hopper, Ant, then any other gym task), each cell beside the paper's value
@@ -34,6 +36,7 @@ from dreamer.logger import read_metrics
 
 PAPER = pathlib.Path(__file__).resolve().parent / "data" / "paper_table1.csv"
 PAPER_MF = PAPER.with_name("paper_table1_mf.csv")
+DREAMERV1 = PAPER.with_name("dreamerv1_scores.csv")  # published at ~100k, 500k, 1M env steps
 VARIANT_NAMES = {"gru": "Dreamer", "ode": "NODA-Dreamer", "ode_hamiltonian": "NODA-Hamiltonian",
                  "bird": "BIRD", "ode_bird": "NODA-BIRD"}
 MF_NAMES = {"td3": "TD3", "sac": "SAC", "ae_sac": "AE-SAC", "noda_sac": "NODA-SAC",
@@ -96,6 +99,22 @@ def paper_values(path: pathlib.Path = PAPER) -> dict[tuple[str, str], tuple[floa
                 for r in csv.DictReader(f)}
 
 
+def published_scores(path: pathlib.Path = DREAMERV1) -> dict[str, list[tuple[int, float]]]:
+    """DreamerV1's published scores: {task: [(env step, mean over seeds), ...]}."""
+    scores: dict[str, list[tuple[int, float]]] = defaultdict(list)
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            scores[row["task"]].append((int(row["step"]), float(row["mean"])))
+    return dict(scores)
+
+
+def published_near(task: str, step: int, scores: dict | None = None) -> tuple[int, float] | None:
+    """DreamerV1's published (step, score) for `task` within a factor 1.25 of `step`."""
+    near = [(s, m) for s, m in (scores or published_scores()).get(task, [])
+            if step / 1.25 <= s <= step * 1.25]
+    return min(near, key=lambda p: abs(p[0] - step)) if near else None
+
+
 def mf_table(table: dict, step: int) -> str:
     """The model-free half in the paper's layout: variants x tasks, ours beside the paper's."""
     paper = paper_values(PAPER_MF)
@@ -149,6 +168,10 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
             best = max(m for m, _, _ in table[task].values())
             cells.append(f"**{cell}**" if mean == best else cell)
         lines.append(f"| {VARIANT_NAMES.get(variant, variant)} | " + " | ".join(cells) + " |")
+    published = {task: published_near(task, step) for task in tasks}
+    if any(published.values()):
+        lines.append("| DreamerV1, published (scores.json) | " + " | ".join(
+            f"{p[1]:.1f} (at {p[0] // 1000}k)" if p else "–" for p in published.values()) + " |")
     text = "\n".join(lines) + "\n" if tasks else ""
     if state:
         text += ("\n" if text else "") + mf_table(state, step)
@@ -223,11 +246,17 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
                 value, spread = paper[(task, variant)]
                 axis.errorbar([200_000], [value], yerr=[spread], color=color, marker="*",
                               markersize=10, capsize=3, linestyle="none")
+        reach = max((r.steps.max() for r in runs if r.task == task and len(r.steps)), default=0)
+        published = [(s, m) for s, m in published_scores().get(task, []) if s <= reach * 1.05]
+        if published:
+            axis.plot(*zip(*published), color="black", marker="D", linestyle="none",
+                      label="DreamerV1, published")
         axis.set_title(task)
         axis.set_xlabel("env steps")
         axis.set_ylabel("eval return")
         axis.legend(fontsize=7)
-    figure.suptitle("Eval return (stars: the NODA paper's Table 1 at 200k)", fontsize=9)
+    figure.suptitle("Eval return\nstars: the NODA paper's Table 1 (200k); diamonds: DreamerV1, "
+                    "published", fontsize=8)
     figure.tight_layout()
     path = out / "curves.png"
     figure.savefig(path, dpi=100)

@@ -74,6 +74,17 @@ def test_paper_reference_values_are_kept_as_data():
     assert len(values) == 12
 
 
+def test_dreamerv1_published_scores_near_the_table_step(tmp_path):
+    assert report.published_near("dmc_cartpole_swingup", 100_000) == (100_000, 139.0)
+    assert report.published_near("dmc_cheetah_run", 90_000) == (100_000, 128.0)
+    assert report.published_near("dmc_cheetah_run", 50_000) is None  # no score within 1.25x
+    assert report.published_near("gym_hopper", 100_000) is None
+    table = {"dmc_cartpole_swingup": {"gru": (185.0, 5.0, 2)}, "dmc_reacher_easy": {"gru": (1.0, 0.0, 1)}}
+    text = report.write_tables(table, 100_000, tmp_path)
+    assert "| DreamerV1, published (scores.json) | 139.0 (at 100k) | – |" in text
+    assert "DreamerV1, published" not in report.write_tables(table, 50_000, tmp_path)
+
+
 def test_holds_table_applies_the_last_three_against_best_rule(tmp_path):
     make_run(tmp_path, "dmc_cartpole_swingup", "gru", 0, [50, 200, 180, 170, 160])  # 170 / 200
     make_run(tmp_path, "dmc_cartpole_swingup", "gru", 1, [80, 200, 140, 50, 60])    # 83.3 / 200
