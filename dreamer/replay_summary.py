@@ -4,8 +4,8 @@
 
 For each block of `--block` episodes (in the order they were collected; the first
 `--prefill` episodes, the random prefill, as a block of their own): the mean return, the
-largest reward of one agent step, the mean action, the share of action entries at a bound
-(|a| > 0.99) and the share above 0. It shows what the world model can have learned from:
+largest reward of one agent step, the mean action (per action dimension, " / " between
+them), the share of action entries at a bound (|a| > 0.99) and the share above 0. It shows what the world model can have learned from:
 a policy that only ever pushes one way, or rewards that never reach a level the task pays
 for, are visible here before any network is looked at (issue #18).
 """
@@ -23,10 +23,12 @@ from dreamer.replay import load_episode
 COLUMNS = ("return", "largest step reward", "mean action", "actions at a bound", "actions > 0")
 
 
-def episode_row(episode: dict[str, np.ndarray]) -> tuple[float, float, float, float, float]:
-    """The summary of one episode (its first entry, before any action, left out)."""
+def episode_row(episode: dict[str, np.ndarray]) -> tuple[float, float, np.ndarray, float, float]:
+    """The summary of one episode of at least one step (its first entry, before any action,
+    left out): return, largest step reward, mean action per dimension [A], the shares of
+    action entries at a bound and above 0."""
     reward, action = episode["reward"][1:], episode["action"][1:]
-    return (float(reward.sum()), float(reward.max()), float(action.mean()),
+    return (float(reward.sum()), float(reward.max()), action.reshape(len(action), -1).mean(0),
             float((np.abs(action) > 0.99).mean()), float((action > 0).mean()))
 
 
@@ -38,17 +40,28 @@ def blocks(count: int, block: int, prefill: int) -> list[tuple[int, int]]:
 
 
 def summary(run: pathlib.Path, block: int = 10, prefill: int = 5) -> str:
-    """The Markdown table for the replay of `run` (a run folder with `replay/*.npz`)."""
-    episodes = [load_episode(path) for path in sorted((run / "replay").glob("*.npz"))]
-    rows = np.array([episode_row(e) for e in episodes if e is not None])
-    if not len(rows):
+    """The Markdown table for the replay of `run` (a run folder with `replay/*.npz`). Rows
+    are labelled by the episodes' indices in their file names, so an unreadable episode
+    (skipped with a warning) does not shift the prefill's block."""
+    episodes = {}
+    for path in sorted((run / "replay").glob("*.npz")):
+        episode = load_episode(path)
+        if episode is not None and {"reward", "action"} <= set(episode) and len(episode["reward"]) > 1:
+            episodes[int(path.name.split("-")[0])] = episode_row(episode)
+    if not episodes:
         raise FileNotFoundError(f"no readable episodes in {run / 'replay'}")
-    lines = [f"{run}: {len(rows)} episodes",
+    count = max(episodes) + 1
+    lines = [f"{run}: {len(episodes)} episodes",
              "| episodes | " + " | ".join(COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
-    for lo, hi in blocks(len(rows), block, prefill):
-        part = rows[lo:hi + 1]
-        lines.append(f"| {lo}-{hi} | {part[:, 0].mean():.1f} | {part[:, 1].max():.3f} | "
-                     f"{part[:, 2].mean():+.3f} | {part[:, 3].mean():.2f} | {part[:, 4].mean():.3f} |")
+    for lo, hi in blocks(count, block, prefill):
+        part = [episodes[i] for i in range(lo, hi + 1) if i in episodes]
+        if not part:
+            continue
+        returns, largest, means, bound, positive = zip(*part)
+        dims = np.mean(means, axis=0)
+        lines.append(f"| {lo}-{hi} | {np.mean(returns):.1f} | {max(largest):.3f} | "
+                     + " / ".join(f"{m:+.3f}" for m in dims)
+                     + f" | {np.mean(bound):.2f} | {np.mean(positive):.3f} |")
     return "\n".join(lines)
 
 

@@ -110,9 +110,13 @@ def published_scores(path: pathlib.Path = DREAMERV1) -> dict[str, list[tuple[int
 
 def published_near(task: str, step: int, scores: dict | None = None) -> tuple[int, float] | None:
     """DreamerV1's published (step, score) for `task` within a factor 1.25 of `step`."""
-    near = [(s, m) for s, m in (scores or published_scores()).get(task, [])
+    near = [(s, m) for s, m in (published_scores() if scores is None else scores).get(task, [])
             if step / 1.25 <= s <= step * 1.25]
     return min(near, key=lambda p: abs(p[0] - step)) if near else None
+
+
+def _steps(step: int) -> str:
+    return f"{step / 1e6:g}M" if step >= 1_000_000 else f"{step // 1000}k"
 
 
 def mf_table(table: dict, step: int) -> str:
@@ -171,7 +175,7 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
     published = {task: published_near(task, step) for task in tasks}
     if any(published.values()):
         lines.append("| DreamerV1, published (scores.json) | " + " | ".join(
-            f"{p[1]:.1f} (at {p[0] // 1000}k)" if p else "–" for p in published.values()) + " |")
+            f"{p[1]:.1f} (at {_steps(p[0])})" if p else "–" for p in published.values()) + " |")
     text = "\n".join(lines) + "\n" if tasks else ""
     if state:
         text += ("\n" if text else "") + mf_table(state, step)

@@ -12,7 +12,8 @@ runs; any other is started, and resumes from its checkpoint if it has one. Local
 sweep was started with, else the machine's cores shared evenly (cores / jobs), so that two
 sweeps started side by side with OMP_NUM_THREADS=1 use a core each.
 Any other `--key value` is a config override passed to every run (e.g. `--eval_episodes 10
---precision 32`); overrides and variants are checked before any run starts.
+--precision 32`); overrides and variants are checked before any run starts. The exit code
+is 0 when every run finished or was left to the process training it, else 1.
 """
 from __future__ import annotations
 
@@ -128,7 +129,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except configuration.ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    runs = plan(args.root, args.tasks, args.variants, args.seeds)
+    root = args.root.resolve()  # absolute: train.py runs in the repository root, not here
+    runs = plan(root, args.tasks, args.variants, args.seeds)
     todo = [(run, run.command(args.configs, args.steps, extra)) for run in runs
             if not is_finished(run, args.steps)]
     print(f"sweep: {len(runs)} runs, {len(runs) - len(todo)} finished, {len(todo)} to run "

@@ -35,3 +35,20 @@ def test_bad_input_exits_2(tmp_path, capsys):
     assert "--block must be >= 1" in capsys.readouterr().err
     assert replay_summary.main([str(tmp_path)]) == 2
     assert "no readable episodes" in capsys.readouterr().err
+
+
+def test_rows_follow_file_indices_and_actions_per_dimension(tmp_path):
+    replay = tmp_path / "replay"
+    replay.mkdir()
+    two = {"image": np.zeros((3, 3, 64, 64), np.uint8), "reward": np.array([0, 1, 2], np.float32),
+           "action": np.array([[0, 0], [1, -1], [1, -0.5]], np.float32)}
+    save_episode(replay, 0, two)
+    (replay / "000001-0002-deadbeef.npz").write_bytes(b"torn")  # unreadable: skipped
+    save_episode(replay, 2, two)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        table = replay_summary.summary(tmp_path, block=10, prefill=2).splitlines()
+    assert table[0].endswith("2 episodes")
+    assert table[3] == "| 0-1 | 3.0 | 2.000 | +1.000 / -0.750 | 0.75 | 0.500 |"
+    assert table[4] == "| 2-2 | 3.0 | 2.000 | +1.000 / -0.750 | 0.75 | 0.500 |"

@@ -35,3 +35,21 @@ def test_discarding_removes_only_what_acquire_created(tmp_path):
     lock = runlock.acquire(tmp_path / "kept" / "new" / "run")
     lock.release(discard=True)
     assert list(tmp_path.iterdir()) == [tmp_path / "kept"] and not any((tmp_path / "kept").iterdir())
+
+
+def test_a_waiter_never_locks_a_file_its_holder_discarded(tmp_path):
+    import threading
+    logdir = tmp_path / "run"
+    first = runlock.acquire(logdir)
+    got = {}
+    waiter = threading.Thread(target=lambda: got.setdefault(
+        "lock", runlock.acquire(logdir, attempts=500, wait_s=0.01)))
+    waiter.start()
+    threading.Event().wait(0.1)  # the waiter is retrying on the current lock file
+    first.release(discard=True)  # a refused start: unlinks the file while still locked
+    waiter.join(10)
+    second = got["lock"]
+    assert second.path.exists() and runlock.holder(logdir) == str(os.getpid())
+    with pytest.raises(runlock.RunBusy):  # the waiter's lock is the one on the live file
+        runlock.acquire(logdir, attempts=2, wait_s=0.0)
+    second.release()
