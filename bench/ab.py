@@ -70,8 +70,10 @@ def run_checkout(root: pathlib.Path, updates: int, presets: Sequence[str]) -> di
                 f"ab.worker({updates}, __import__('pathlib').Path({str(out)!r}), {list(presets)!r})")
         result = subprocess.run([sys.executable, "-c", code], cwd=root,
                                 capture_output=True, text=True)
-        if result.returncode != 0:
-            raise RuntimeError(f"{root}: {result.stderr.strip().splitlines()[-1]}")
+        if result.returncode != 0:  # a signal (e.g. SIGKILL) may leave no stderr at all
+            lines = result.stderr.strip().splitlines()
+            raise RuntimeError(f"{root}: the timing process exited {result.returncode}: "
+                               f"{lines[-1] if lines else 'no output'}")
         return json.loads(out.read_text())
 
 
