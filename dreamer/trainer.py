@@ -107,7 +107,11 @@ class Trainer(LoggedRun):
             self.counters.update(saved["counters"])
             checkpoint.restore_rngs(saved["rngs"], self.rng, self.envs())
         self.step = self.replay.total_steps * config.action_repeat
-        self.start_logging(self.step, self.step if saved is not None or self.step else None,
+        # Rows up to the checkpoint's step were logged before it was saved: keep them (a
+        # finished run extended to more steps keeps its last evaluation). Rows after it came
+        # from networks the resume discards, and the work they logged is redone: drop them.
+        logger_step = self.counters["last_checkpoint"] + 1 if saved is not None else self.step
+        self.start_logging(logger_step, self.step if saved is not None or self.step else None,
                            eval_rule(config))
 
     # -- the loop -------------------------------------------------------------------------

@@ -43,7 +43,8 @@ def test_value_against_returns_uses_the_newest_episode(tmp_path):
 
 
 def test_resume_gives_the_same_losses_as_an_uninterrupted_run(tmp_path):
-    """Stop at a checkpoint (step 400), resume to 800: the rows after 400 match exactly."""
+    """Stop at a checkpoint (step 400), resume to 800: the rows from 400 on match exactly
+    (the first run's last evaluation, at 400, is kept, not dropped and never redone)."""
     straight = Trainer(config_for(steps=800), tmp_path / "straight")
     straight.run()
     first = Trainer(config_for(steps=400), tmp_path / "resumed")
@@ -51,9 +52,11 @@ def test_resume_gives_the_same_losses_as_an_uninterrupted_run(tmp_path):
     second = Trainer(config_for(steps=800), tmp_path / "resumed")
     assert second.resumed_from == 400
     second.run()
-    rows = {name: [r for r in read_metrics(tmp_path / name / "metrics.jsonl") if r["step"] > 400]
+    rows = {name: [r for r in read_metrics(tmp_path / name / "metrics.jsonl") if r["step"] >= 400]
             for name in ("straight", "resumed")}
     assert rows["straight"] and len(rows["straight"]) == len(rows["resumed"])
+    assert [r["step"] for r in rows["straight"]] == [r["step"] for r in rows["resumed"]]
+    assert any("eval_return" in r and r["step"] == 400 for r in rows["resumed"])  # kept
     for a, b in zip(rows["straight"], rows["resumed"]):
         for key in ("model_loss", "image_loss", "kl", "actor_loss", "value_loss", "eval_return"):
             if key in a:
