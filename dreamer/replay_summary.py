@@ -5,9 +5,10 @@
 For each block of `--block` episodes (in the order they were collected; the first
 `--prefill` episodes, the random prefill, as a block of their own): the mean return, the
 largest reward of one agent step, the mean action (per action dimension, " / " between
-them), the share of action entries at a bound (|a| > 0.99) and the share above 0. It shows what the world model can have learned from:
-a policy that only ever pushes one way, or rewards that never reach a level the task pays
-for, are visible here before any network is looked at (issue #18).
+them), the share of action entries at a bound (|a| > 0.99) and the share above 0. It shows
+what the world model can have learned from: a policy that only ever pushes one way, or
+rewards that never reach a level the task pays for, are visible here before any network is
+looked at (issue #18).
 """
 from __future__ import annotations
 

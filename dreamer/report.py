@@ -172,7 +172,8 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
             best = max(m for m, _, _ in table[task].values())
             cells.append(f"**{cell}**" if mean == best else cell)
         lines.append(f"| {VARIANT_NAMES.get(variant, variant)} | " + " | ".join(cells) + " |")
-    published = {task: published_near(task, step) for task in tasks}
+    scores = published_scores()
+    published = {task: published_near(task, step, scores) for task in tasks}
     if any(published.values()):
         lines.append("| DreamerV1, published (scores.json) | " + " | ".join(
             f"{p[1]:.1f} (at {_steps(p[0])})" if p else "–" for p in published.values()) + " |")
@@ -222,6 +223,7 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
 
     tasks = sorted({r.task for r in runs})
     paper = {**paper_values(), **paper_values(PAPER_MF)}
+    scores = published_scores()
     colors = {v: f"C{i}" for i, v in enumerate(sorted({r.variant for r in runs}))}
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.5), squeeze=False)
     for axis, task in zip(axes[0], tasks):
@@ -251,7 +253,7 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
                 axis.errorbar([200_000], [value], yerr=[spread], color=color, marker="*",
                               markersize=10, capsize=3, linestyle="none")
         reach = max((r.steps.max() for r in runs if r.task == task and len(r.steps)), default=0)
-        published = [(s, m) for s, m in published_scores().get(task, []) if s <= reach * 1.05]
+        published = [(s, m) for s, m in scores.get(task, []) if s <= reach * 1.05]
         if published:
             axis.plot(*zip(*published), color="black", marker="D", linestyle="none",
                       label="DreamerV1, published")

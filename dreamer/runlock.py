@@ -72,7 +72,7 @@ def acquire(logdir: pathlib.Path, attempts: int = 20, wait_s: float = 0.05) -> R
     created = [p for p in (logdir, *logdir.parents) if not p.exists()]
     path = logdir / LOCK_NAME
     try:
-        for attempt in range(attempts):
+        for _ in range(attempts):
             logdir.mkdir(parents=True, exist_ok=True)  # again: a refused start may remove it
             handle = open(path, "a+")
             try:
