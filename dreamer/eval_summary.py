@@ -1,0 +1,88 @@
+"""A run's evaluations beside what its training logged before each: a table in Markdown.
+
+    python -m dreamer.eval_summary runs/x/dmc_cartpole_swingup/gru/s1 [--keys actor_std ...]
+
+One row per evaluation in `metrics.jsonl`: the env step, the eval return (mean ± std over
+its episodes) and, for each key, the mean of that key over the training rows logged after
+the previous evaluation and up to this one. The default keys are the actor-lock diagnostics
+of issue #18: the actor's std before tanh, d action / d raw mean (`actor_mean_gain`), the
+share of imagined actions at a bound, the actor's gradient norm and the value net's bias
+against Monte-Carlo returns. A tanh policy stuck at a bound shows as a gain near 0 and a
+bound share of 1.00 while the eval return stays flat.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import pathlib
+import sys
+from typing import Any, Sequence
+
+from dreamer.logger import read_metrics
+
+DEFAULT_KEYS = ("actor_std", "actor_mean_gain", "action_bound_frac", "actor_grad_norm",
+                "value_mc_bias")
+
+
+def _cell(value: float) -> str:
+    """A number for the table: 3 significant digits, scientific below 1e-2."""
+    if math.isnan(value):
+        return "–"
+    if value != 0 and abs(value) < 1e-2:
+        return f"{value:.1e}"
+    return f"{value:.3g}"
+
+
+def rows_per_eval(rows: list[dict[str, Any]], keys: Sequence[str]) -> list[dict[str, float]]:
+    """For each evaluation row (in step order): step, eval_return, eval_return_std and the
+    mean of each key over the rows with previous-eval step < step <= this step (NaN where no
+    row in that window has the key)."""
+    evals = sorted((r for r in rows if "eval_return" in r), key=lambda r: r["step"])
+    out, previous = [], -1
+    for ev in evals:
+        window = [r for r in rows if previous < r["step"] <= ev["step"]]
+        line = {"step": ev["step"], "eval_return": ev["eval_return"],
+                "eval_return_std": ev.get("eval_return_std", math.nan)}
+        for key in keys:
+            values = [r[key] for r in window if key in r]
+            line[key] = sum(values) / len(values) if values else math.nan
+        out.append(line)
+        previous = ev["step"]
+    return out
+
+
+def summary(run: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
+    """The Markdown table for the run folder `run` (with metrics.jsonl)."""
+    path = run / "metrics.jsonl"
+    table = rows_per_eval(read_metrics(path), keys)
+    if not table:
+        raise FileNotFoundError(f"no evaluation rows in {path}")
+    lines = [f"{run}: {len(table)} evaluations",
+             "| env steps | eval return | " + " | ".join(f"`{k}`" for k in keys) + " |",
+             "|---" * (len(keys) + 2) + "|"]
+    for line in table:
+        ret = f"{line['eval_return']:.1f}"
+        if not math.isnan(line["eval_return_std"]):
+            ret += f" ± {line['eval_return_std']:.1f}"
+        lines.append(f"| {line['step']} | {ret} | "
+                     + " | ".join(_cell(line[k]) for k in keys) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=pathlib.Path, help="run folders (with metrics.jsonl)")
+    parser.add_argument("--keys", nargs="+", default=list(DEFAULT_KEYS),
+                        help="metrics to average per evaluation window (default: the actor-lock set)")
+    args = parser.parse_args(argv)
+    for run in args.runs:
+        try:
+            print(summary(run, args.keys))
+        except FileNotFoundError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
