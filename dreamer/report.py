@@ -6,7 +6,10 @@ Reads every run folder below the root (one with `config.yaml` and `metrics.jsonl
 each run's evaluation at `--step` (the last one at or before it, within one `eval_every`),
 and writes `table.md`, `table.csv`, `holds.md` and `curves.png` to `--out`. std is over
 seeds (ddof 0). `holds.md` is issue #18's criterion per run: does the mean of its last three
-evaluations (up to `--step`) reach `--hold` (0.8) of its best evaluation?
+evaluations (up to `--step`) reach `--hold` (0.8) of its best evaluation? Beside it, the
+noise floor: the ratio a flat curve at the run's last-three level would have, given the run's
+own evaluation noise (std over its episodes), since the best of many noisy evaluations lies
+above the level the curve holds.
 The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers, and
 DreamerV1's published scores (`dreamer/data/dreamerv1_scores.csv`: ~100k, 500k, 1M env steps)
 as black diamonds and, where one lies within a factor 1.25 of `--step`, a table row.
@@ -53,6 +56,8 @@ class RunCurve:
     eval_every: int
     steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
     returns: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stds: np.ndarray = field(default_factory=lambda: np.zeros(0))  # over episodes, ddof 0; NaN: not logged
+    episodes: int = 1  # evaluation episodes per point
 
     def at(self, step: int) -> float | None:
         """The last eval return at or before `step`, if within one eval interval of it."""
@@ -68,11 +73,14 @@ def load_runs(root: pathlib.Path) -> list[RunCurve]:
         config = configuration.load(path)
         rows = [r for r in read_metrics(path.parent / "metrics.jsonl") if "eval_return" in r]
         rows.sort(key=lambda r: r["step"])
-        every = (config.get("mf_eval_every", config["eval_every"])
-                 if config["variant"] in configuration.STATE_VARIANTS else config["eval_every"])
+        state = config["variant"] in configuration.STATE_VARIANTS
+        every = config.get("mf_eval_every", config["eval_every"]) if state else config["eval_every"]
+        episodes = config.get("mf_eval_episodes", 1) if state else config["eval_episodes"]
         runs.append(RunCurve(config["task"], config["variant"], config["seed"],
                              every, np.array([r["step"] for r in rows]),
-                             np.array([r["eval_return"] for r in rows], dtype=float)))
+                             np.array([r["eval_return"] for r in rows], dtype=float),
+                             np.array([r.get("eval_return_std", np.nan) for r in rows], dtype=float),
+                             int(episodes)))
     return runs
 
 
@@ -184,31 +192,53 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
     return text
 
 
+def noise_floor(level: float, stds: np.ndarray, episodes: int, draws: int = 4000,
+                seed: int = 0) -> float:
+    """The mean ratio (last three / best) of a flat curve: each of the len(stds) evaluations
+    drawn as `level` + its standard error (std / sqrt(episodes - 1)) times a standard normal.
+    1.0 without noise; below 1 because the best of several noisy evaluations is above
+    `level`. NaN where a std is missing. Seeded: the same inputs give the same number."""
+    if len(stds) < 3 or level <= 0 or np.isnan(stds).any():
+        return float("nan")
+    errors = stds / np.sqrt(max(episodes - 1, 1))
+    curves = level + np.random.default_rng(seed).standard_normal((draws, len(stds))) * errors
+    best = curves.max(axis=1)
+    return float(np.mean(curves[:, -3:].mean(axis=1) / np.maximum(best, 1e-9)))
+
+
 def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
     """Markdown: per run, its best evaluation up to `step`, the mean of its last three, their
     ratio and whether the ratio is at least `hold` (runs with fewer than 3 evals: listed, no
-    verdict). A run whose best is <= 0 has no meaningful ratio and gets no verdict."""
+    verdict). A run whose best is <= 0 has no meaningful ratio and gets no verdict. The
+    noise floor column is `noise_floor` at the last-three level: a ratio near or below it is
+    what evaluation noise alone gives a curve that neither rises nor falls."""
     lines = [f"Does learning hold? Mean of the last three evaluations (up to {step:,} env steps) "
-             f"against the run's best; holds if the ratio is >= {hold:g}", "",
-             "| task | variant | seed | evals | best (at step) | last three: mean | ratio | holds |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"against the run's best; holds if the ratio is >= {hold:g}. Noise floor: the "
+             "ratio a flat curve at the last-three level would have in expectation, given the "
+             "run's own evaluation noise (– where the std was not logged).", "",
+             "| task | variant | seed | evals | best (at step) | last three: mean | ratio | noise floor | holds |",
+             "|---|---|---|---|---|---|---|---|---|"]
     held = total = 0
     for run in sorted(runs, key=lambda r: (r.task, r.variant, r.seed)):
         keep = run.steps <= step
         steps, returns = run.steps[keep], run.returns[keep]
+        stds = run.stds[keep] if len(run.stds) == len(run.steps) else np.full(len(returns), np.nan)
         if not len(returns):
             continue
         best = int(np.argmax(returns))
         head = (f"| {run.task} | {run.variant} | {run.seed} | {len(returns)} | "
                 f"{returns[best]:.1f} ({int(steps[best]):,}) | ")
         if len(returns) < 3 or returns[best] <= 0:
-            lines.append(head + "– | – | – |")
+            lines.append(head + "– | – | – | – |")
             continue
         last = float(returns[-3:].mean())
         ratio = last / float(returns[best])
         total += 1
         held += ratio >= hold
-        lines.append(head + f"{last:.1f} | {ratio:.2f} | {'yes' if ratio >= hold else '**no**'} |")
+        floor = noise_floor(last, stds, run.episodes)
+        floor_text = "–" if np.isnan(floor) else f"{floor:.2f}"
+        lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | "
+                     f"{'yes' if ratio >= hold else '**no**'} |")
     lines += ["", f"{held} of {total} runs with a verdict hold."]
     return "\n".join(lines) + "\n"
 

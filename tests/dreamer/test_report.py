@@ -91,14 +91,45 @@ def test_holds_table_applies_the_last_three_against_best_rule(tmp_path):
     make_run(tmp_path, "dmc_cartpole_swingup", "ode", 0, [10, 20])                  # too short
     runs = report.load_runs(tmp_path)
     text = report.holds_table(runs, step=500)
-    assert "| dmc_cartpole_swingup | gru | 0 | 5 | 200.0 (200) | 170.0 | 0.85 | yes |" in text
-    assert "| dmc_cartpole_swingup | gru | 1 | 5 | 200.0 (200) | 83.3 | 0.42 | **no** |" in text
-    assert "| dmc_cartpole_swingup | ode | 0 | 2 | 20.0 (200) | – | – | – |" in text
+    assert "| dmc_cartpole_swingup | gru | 0 | 5 | 200.0 (200) | 170.0 | 0.85 | – | yes |" in text
+    assert "| dmc_cartpole_swingup | gru | 1 | 5 | 200.0 (200) | 83.3 | 0.42 | – | **no** |" in text
+    assert "| dmc_cartpole_swingup | ode | 0 | 2 | 20.0 (200) | – | – | – | – |" in text
     assert "1 of 2 runs with a verdict hold." in text
     # only evaluations up to the step count: seed 1 at 300 has last three 80, 200, 140
     early = report.holds_table(runs, step=300)
-    assert "| dmc_cartpole_swingup | gru | 1 | 3 | 200.0 (200) | 140.0 | 0.70 | **no** |" in early
-    assert "| 83.3 | 0.42 | yes |" in report.holds_table(runs, step=500, hold=0.4)
+    assert "| dmc_cartpole_swingup | gru | 1 | 3 | 200.0 (200) | 140.0 | 0.70 | – | **no** |" in early
+    assert "| 83.3 | 0.42 | – | yes |" in report.holds_table(runs, step=500, hold=0.4)
+
+
+def test_noise_floor_is_one_without_noise_and_falls_with_it():
+    flat = np.zeros(20)
+    assert report.noise_floor(100.0, flat, episodes=10) == pytest.approx(1.0)
+    small = report.noise_floor(100.0, np.full(20, 10.0), episodes=10)
+    large = report.noise_floor(100.0, np.full(20, 60.0), episodes=10)
+    assert 0.9 < small < 1.0 and large < small
+    # more episodes per evaluation: smaller standard errors, a floor nearer 1
+    assert report.noise_floor(100.0, np.full(20, 60.0), episodes=100) > large
+    # a flat curve at 120 with walker-like noise (std 55 over 10 episodes, 20 evaluations)
+    # falls short of the 0.8 rule by noise alone
+    assert report.noise_floor(120.0, np.full(20, 55.0), episodes=10) < 0.8
+    assert report.noise_floor(120.0, np.full(20, 55.0), 10) == report.noise_floor(120.0, np.full(20, 55.0), 10)
+    assert np.isnan(report.noise_floor(100.0, np.array([1.0, np.nan, 1.0]), 10))
+    assert np.isnan(report.noise_floor(100.0, np.ones(2), 10))
+
+
+def test_holds_table_shows_the_noise_floor_where_stds_are_logged(tmp_path):
+    make_run(tmp_path, "dmc_walker_walk", "gru", 0, [100, 160, 120, 125, 118])
+    path = tmp_path / "dmc_walker_walk" / "gru" / "s0" / "metrics.jsonl"
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    for row in rows:
+        if "eval_return" in row:
+            row["eval_return_std"] = 50.0
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    runs = report.load_runs(tmp_path)
+    assert runs[0].episodes == 1 and len(runs[0].stds) == 5  # the debug preset's 1 episode
+    floor = report.noise_floor(121.0, np.full(5, 50.0), 1)
+    text = report.holds_table(runs, step=500)
+    assert f"| 121.0 | 0.76 | {floor:.2f} | **no** |" in text
 
 
 def test_report_writes_holds_and_rejects_a_bad_hold(tmp_path, capsys):
