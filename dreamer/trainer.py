@@ -184,14 +184,18 @@ class Trainer(LoggedRun):
                 for name in ("image_loss", "reward_loss", "kl")}
 
     @torch.no_grad()
-    def value_against_returns(self, context: int = 5) -> dict[str, float]:
-        """The value net on the newest episode's posterior states against the discounted
-        return that episode really got from there (`value_mc_*` in the logs): a growing
-        positive gap is value over-estimation. States whose remaining horizon leaves more
-        than 5% of the return's weight unseen (gamma^(L - t) > 0.05) and the first
-        `context` (the filter's warm-up) are left out."""
+    def value_against_returns(self, episode: dict[str, np.ndarray] | None = None,
+                              context: int = 5) -> dict[str, float]:
+        """The value net on an episode's posterior states (default: the newest in replay, an
+        exploring one) against the discounted return that episode really got from there
+        (`value_mc_*` in the logs): a growing positive gap is value over-estimation. The
+        value estimates the actor's return without exploration noise, so on a noisy
+        episode part of the gap is the noise's cost; `evaluate` logs the same on an
+        evaluation episode (`eval_value_mc_*`), which has no noise. States whose remaining
+        horizon leaves more than 5% of the return's weight unseen (gamma^(L - t) > 0.05) and
+        the first `context` (the filter's warm-up) are left out."""
         config = self.config
-        episode = self.replay.episodes[-1]
+        episode = self.replay.episodes[-1] if episode is None else episode
         # states 1..L with the rewards they came with: a state's own reward counts in its
         # value, as in imagination's lambda-return (value[t] ~ reward[t] + gamma value[t + 1])
         reward = episode["reward"][1:]
@@ -224,6 +228,9 @@ class Trainer(LoggedRun):
         returns = [float(e["reward"].sum()) for e in episodes]
         metrics = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
                    "eval_length": float(len(episodes[0]["reward"]) - 1)}
+        with torch.random.fork_rng(devices=[]):  # a diagnostic: the run's stream stays as it was
+            bias = self.value_against_returns(episodes[0])
+        metrics.update({f"eval_{name}": value for name, value in bias.items()})
         self.logger.scalars(self.step, metrics)
         self._last_eval = metrics["eval_return"]
         if self.config.video_every and self.step - self.counters["last_video"] >= self.config.video_every:

@@ -42,6 +42,26 @@ def test_value_against_returns_uses_the_newest_episode(tmp_path):
     assert rows  # logged at the training phases
 
 
+def test_evaluation_logs_the_value_bias_on_its_own_episode_and_keeps_the_rng(tmp_path, monkeypatch):
+    """evaluate() logs eval_value_mc_* for its first (noise-free) episode, computed as
+    value_against_returns does for a replay episode, without drawing from the run's stream."""
+    trainer = Trainer(config_for(steps=200, gamma=0.9), tmp_path / "run")
+    trainer.run()
+    rows = [r for r in read_metrics(tmp_path / "run" / "metrics.jsonl") if "eval_return" in r]
+    assert rows and all(np.isfinite(r["eval_value_mc_bias"]) for r in rows)
+    assert all(r["eval_value_mc_return"] >= 0 for r in rows)  # cartpole rewards are in [0, 1]
+    monkeypatch.setattr(trainer.logger, "scalars", lambda step, metrics: None)  # closed by run()
+    trainer.config.video_every = 0
+    states = []
+    for diagnostic in (True, False):
+        if not diagnostic:
+            monkeypatch.setattr(Trainer, "value_against_returns", lambda self, episode=None: {})
+        torch.manual_seed(3)
+        trainer.evaluate()
+        states.append(torch.get_rng_state())
+    assert torch.equal(states[0], states[1])
+
+
 def test_resume_gives_the_same_losses_as_an_uninterrupted_run(tmp_path):
     """Stop at a checkpoint (step 400), resume to 800: the rows from 400 on match exactly
     (the first run's last evaluation, at 400, is kept, not dropped and never redone)."""
