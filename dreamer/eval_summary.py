@@ -7,7 +7,7 @@ its episodes) and, for each key, the mean of that key over the training rows log
 the previous evaluation and up to this one. The default keys are the actor-lock diagnostics
 of issue #18: the actor's std before tanh, d action / d raw mean (`actor_mean_gain`), the
 share of imagined actions at a bound, the actor's gradient norm and the value net's bias
-against Monte-Carlo returns. A tanh policy stuck at a bound shows as a gain near 0 and a
+against Monte-Carlo returns (on the newest exploring episode and on the evaluation's first). A tanh policy stuck at a bound shows as a gain near 0 and a
 bound share of 1.00 while the eval return stays flat.
 """
 from __future__ import annotations
@@ -19,9 +19,10 @@ import sys
 from typing import Any, Sequence
 
 from dreamer.logger import read_metrics
+from dreamer.report import print_each
 
 DEFAULT_KEYS = ("actor_std", "actor_mean_gain", "action_bound_frac", "actor_grad_norm",
-                "value_mc_bias")
+                "value_mc_bias", "eval_value_mc_bias")
 
 
 def _cell(value: float) -> str:
@@ -75,13 +76,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--keys", nargs="+", default=list(DEFAULT_KEYS),
                         help="metrics to average per evaluation window (default: the actor-lock set)")
     args = parser.parse_args(argv)
-    for run in args.runs:
-        try:
-            print(summary(run, args.keys))
-        except FileNotFoundError as error:
-            print(f"error: {error}", file=sys.stderr)
-            return 2
-    return 0
+    return print_each(args.runs, lambda run: summary(run, args.keys))
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from dreamer.replay import load_episode
+from dreamer.report import print_each
 
 COLUMNS = ("return", "largest step reward", "mean action", "actions at a bound", "actions > 0")
 
@@ -77,13 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: --block must be >= 1 and --prefill >= 0, got {args.block} and "
               f"{args.prefill}", file=sys.stderr)
         return 2
-    for run in args.runs:
-        try:
-            print(summary(run, args.block, args.prefill))
-        except FileNotFoundError as error:
-            print(f"error: {error}", file=sys.stderr)
-            return 2
-    return 0
+    return print_each(args.runs, lambda run: summary(run, args.block, args.prefill))
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ import pathlib
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -190,6 +190,19 @@ def write_tables(table: dict, step: int, out: pathlib.Path) -> str:
         text += ("\n" if text else "") + mf_table(state, step)
     (out / "table.md").write_text(text)
     return text
+
+
+def print_each(runs: Sequence[pathlib.Path], summary: Callable[[pathlib.Path], str]) -> int:
+    """Print `summary(run)` for each run folder; exit status 2 at the first that has nothing
+    to summarise (FileNotFoundError: its message on stderr), else 0. The per-run tools'
+    (`dreamer.eval_summary`, `dreamer.replay_summary`) command-line loop."""
+    for run in runs:
+        try:
+            print(summary(run))
+        except FileNotFoundError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+    return 0
 
 
 def noise_floor(level: float, stds: np.ndarray, episodes: int, draws: int = 4000,
