@@ -229,8 +229,10 @@ class Trainer(LoggedRun):
         metrics = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
                    "eval_length": float(len(episodes[0]["reward"]) - 1)}
         with torch.random.fork_rng(devices=[]):  # a diagnostic: the run's stream stays as it was
-            bias = self.value_against_returns(episodes[0])
-        metrics.update({f"eval_{name}": value for name, value in bias.items()})
+            biases = [b for b in map(self.value_against_returns, episodes) if b]
+        if biases:  # the mean over the evaluation's episodes
+            metrics.update({f"eval_{name}": float(np.mean([b[name] for b in biases]))
+                            for name in biases[0]})
         self.logger.scalars(self.step, metrics)
         self._last_eval = metrics["eval_return"]
         if self.config.video_every and self.step - self.counters["last_video"] >= self.config.video_every:

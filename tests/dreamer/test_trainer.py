@@ -43,15 +43,26 @@ def test_value_against_returns_uses_the_newest_episode(tmp_path):
 
 
 def test_evaluation_logs_the_value_bias_on_its_own_episode_and_keeps_the_rng(tmp_path, monkeypatch):
-    """evaluate() logs eval_value_mc_* for its first (noise-free) episode, computed as
-    value_against_returns does for a replay episode, without drawing from the run's stream."""
-    trainer = Trainer(config_for(steps=200, gamma=0.9), tmp_path / "run")
+    """evaluate() logs eval_value_mc_*, the mean over its (noise-free) episodes of what
+    value_against_returns gives for each, without drawing from the run's stream."""
+    trainer = Trainer(config_for(steps=200, gamma=0.9, eval_episodes=2), tmp_path / "run")
     trainer.run()
     rows = [r for r in read_metrics(tmp_path / "run" / "metrics.jsonl") if "eval_return" in r]
     assert rows and all(np.isfinite(r["eval_value_mc_bias"]) for r in rows)
     assert all(r["eval_value_mc_return"] >= 0 for r in rows)  # cartpole rewards are in [0, 1]
-    monkeypatch.setattr(trainer.logger, "scalars", lambda step, metrics: None)  # closed by run()
+    logged = []
+    monkeypatch.setattr(trainer.logger, "scalars", lambda step, metrics: logged.append(metrics))
     trainer.config.video_every = 0
+    seen = []
+    measure = Trainer.value_against_returns
+    monkeypatch.setattr(Trainer, "value_against_returns",
+                        lambda self, episode=None: seen.append(measure(self, episode)) or seen[-1])
+    trainer.evaluate()
+    assert len(seen) == 2
+    assert logged[-1]["eval_value_mc_bias"] == pytest.approx(
+        np.mean([b["value_mc_bias"] for b in seen]))
+    monkeypatch.undo()
+    monkeypatch.setattr(trainer.logger, "scalars", lambda step, metrics: None)
     states = []
     for diagnostic in (True, False):
         if not diagnostic:
