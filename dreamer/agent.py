@@ -175,7 +175,13 @@ class Dreamer(nn.Module):
                 "nonfinite_updates": self.nonfinite_updates}
 
     def load_training_state(self, state: dict[str, Any]) -> None:
+        """Networks and optimiser moments from a checkpoint; the learning rates and eps stay
+        this config's (torch's load_state_dict would restore the saved ones, so that a resume
+        with `--allow-config-change --actor_lr ...` silently kept the old rate)."""
         self.load_state_dict(state["networks"])
         for name, optimizer in self.optimizers.items():
+            settings = [{"lr": g["lr"], "eps": g["eps"]} for g in optimizer.param_groups]
             optimizer.load_state_dict(state["optimizers"][name])
+            for group, setting in zip(optimizer.param_groups, settings):
+                group.update(setting)
         self.nonfinite_updates = state.get("nonfinite_updates", 0)

@@ -155,3 +155,19 @@ def test_model_loss_goes_down_on_a_fixed_batch(variant, make_config, batch_for):
     batch["image"][:] = batch["image"][0, 0]
     losses = [float(agent.update(batch)["image_loss"]) for _ in range(40)]
     assert sum(losses[-5:]) / 5 < 0.9 * sum(losses[:5]) / 5, losses
+
+
+def test_a_resumed_agent_keeps_its_own_learning_rates(make_config, batch_for):
+    """Optimiser moments come from the checkpoint, the learning rates from the config."""
+    config = make_config()
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    agent.update(batch_for(config))
+    state = agent.training_state()
+    changed = make_config(actor_lr=1.0e-5, value_lr=2.0e-5)
+    resumed = Dreamer(changed, 2, torch.device("cpu"))
+    resumed.load_training_state(state)
+    rates = {k: o.param_groups[0]["lr"] for k, o in resumed.optimizers.items()}
+    assert rates == {"model": config.model_lr, "actor": 1.0e-5, "value": 2.0e-5}
+    saved = state["optimizers"]["actor"]["state"]
+    assert torch.equal(resumed.optimizers["actor"].state_dict()["state"][0]["exp_avg"],
+                       saved[0]["exp_avg"])
