@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from dreamer.behavior import ActorCritic
+from dreamer.checkpoint import load_optimizer
 from dreamer.config import ConfigError
 from dreamer.objectives import make_objective
 from dreamer.world_model import WorldModel, preprocess
@@ -175,13 +176,9 @@ class Dreamer(nn.Module):
                 "nonfinite_updates": self.nonfinite_updates}
 
     def load_training_state(self, state: dict[str, Any]) -> None:
-        """Networks and optimiser moments from a checkpoint; the learning rates and eps stay
-        this config's (torch's load_state_dict would restore the saved ones, so that a resume
-        with `--allow-config-change --actor_lr ...` silently kept the old rate)."""
+        """Networks and optimiser moments from a checkpoint; the learning rates stay this
+        config's (`checkpoint.load_optimizer`)."""
         self.load_state_dict(state["networks"])
         for name, optimizer in self.optimizers.items():
-            settings = [{"lr": g["lr"], "eps": g["eps"]} for g in optimizer.param_groups]
-            optimizer.load_state_dict(state["optimizers"][name])
-            for group, setting in zip(optimizer.param_groups, settings):
-                group.update(setting)
+            load_optimizer(optimizer, state["optimizers"][name])
         self.nonfinite_updates = state.get("nonfinite_updates", 0)

@@ -57,6 +57,16 @@ def load(path: pathlib.Path) -> dict[str, Any] | None:
     return torch.load(path, map_location="cpu", weights_only=True)
 
 
+def load_optimizer(optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    """An optimiser's moments and step counts from a checkpoint, keeping its own learning
+    rate and eps per group: torch's load_state_dict restores the saved hyperparameters too,
+    which would make a resume with a changed rate (`--allow-config-change`) keep the old one."""
+    settings = [{"lr": g["lr"], "eps": g["eps"]} for g in optimizer.param_groups]
+    optimizer.load_state_dict(state)
+    for group, setting in zip(optimizer.param_groups, settings):
+        group.update(setting)
+
+
 def random_state_dict(state: np.random.RandomState) -> dict[str, Any]:
     """A numpy RandomState's state as safe types (its key as an int64 tensor)."""
     raw = state.get_state(legacy=False)

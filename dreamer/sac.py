@@ -21,6 +21,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from dreamer.checkpoint import load_optimizer
+
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # Spinning Up's clamp of the actor's log std
 
 
@@ -189,9 +191,9 @@ class SAC:
         self.actor.load_state_dict(state["actor"])
         self.critics.load_state_dict(state["critics"])
         self.target.load_state_dict(state["target"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
+        load_optimizer(self.actor_opt, state["actor_opt"])
+        load_optimizer(self.critic_opt, state["critic_opt"])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         if self.alpha_opt is not None:
-            self.alpha_opt.load_state_dict(state["alpha_opt"])
+            load_optimizer(self.alpha_opt, state["alpha_opt"])

@@ -311,7 +311,7 @@ class StateTrainer(LoggedRun):
             env.load_rng_state(saved["rngs"]["envs"][name])
         if self.model_based:
             self.simulator.load_state_dict(saved["simulator"])
-            self.sim_opt.load_state_dict(saved["sim_opt"])
+            checkpoint.load_optimizer(self.sim_opt, saved["sim_opt"])
             if "imagined" in saved:
                 self.imagined.load_state_dict(saved["imagined"])
             else:

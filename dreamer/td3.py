@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from dreamer.checkpoint import load_optimizer
 from dreamer.sac import Critics, adam, mlp, polyak_
 
 
@@ -88,6 +89,8 @@ class TD3:
                 "updates": self.updates}
 
     def load_training_state(self, state: dict[str, Any]) -> None:
-        for name in ("actor", "critics", "actor_target", "target", "actor_opt", "critic_opt"):
+        for name in ("actor", "critics", "actor_target", "target"):
             getattr(self, name).load_state_dict(state[name])
+        for name in ("actor_opt", "critic_opt"):
+            load_optimizer(getattr(self, name), state[name])
         self.updates = int(state["updates"])
