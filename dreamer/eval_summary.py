@@ -7,8 +7,9 @@ its episodes) and, for each key, the mean of that key over the training rows log
 the previous evaluation and up to this one. The default keys are the actor-lock diagnostics
 of issue #18: the actor's std before tanh, d action / d raw mean (`actor_mean_gain`), the
 share of imagined actions at a bound, the actor's gradient norm and the value net's bias
-against Monte-Carlo returns (on the newest exploring episode and on the evaluation's first). A tanh policy stuck at a bound shows as a gain near 0 and a
-bound share of 1.00 while the eval return stays flat.
+against Monte-Carlo returns (on the newest exploring episode, and the mean over the
+evaluation's episodes). A tanh policy stuck at a bound shows as a gain near 0 and a bound
+share of 1.00 while the eval return stays flat.
 """
 from __future__ import annotations
 

@@ -190,8 +190,8 @@ class Trainer(LoggedRun):
         exploring one) against the discounted return that episode really got from there
         (`value_mc_*` in the logs): a growing positive gap is value over-estimation. The
         value estimates the actor's return without exploration noise, so on a noisy
-        episode part of the gap is the noise's cost; `evaluate` logs the same on an
-        evaluation episode (`eval_value_mc_*`), which has no noise. States whose remaining
+        episode part of the gap is the noise's cost; `evaluate` logs the mean of the same
+        over its episodes (`eval_value_mc_*`), which have no noise. States whose remaining
         horizon leaves more than 5% of the return's weight unseen (gamma^(L - t) > 0.05) and
         the first `context` (the filter's warm-up) are left out."""
         config = self.config
