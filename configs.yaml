@@ -80,6 +80,8 @@ defaults:
   actor_mean_scale: 5.0
   actor_entropy: 0.0        # objective dreamer: + alpha H(pi) at the posterior states in the
                             # actor's objective (DreamerV1: none; an option, as DreamerV2 has)
+  value_target_every: 0     # 0: lambda-returns bootstrap on the value net (DreamerV1); N: on a
+                            # copy refreshed every N updates (DreamerV2's slow critic: 100)
   # BIRD (objective: bird)
   bird_reweight_clip: 1.0
   bird_ent_alpha: 1.0e-8

@@ -103,6 +103,7 @@ class Dreamer(nn.Module):
         post, metrics = self.model_gradients(batch)
         metrics.update(self.behavior_gradients(post.detach()))
         metrics.update(self.step_optimizers(("model", "actor", "value")))
+        self.behavior.after_update()
         for name, value in self.world_model.rssm.cell.stats().items():
             metrics[name] = torch.tensor(value)
         return metrics
@@ -177,8 +178,9 @@ class Dreamer(nn.Module):
 
     def load_training_state(self, state: dict[str, Any]) -> None:
         """Networks and optimiser moments from a checkpoint; the learning rates stay this
-        config's (`checkpoint.load_optimizer`)."""
-        self.load_state_dict(state["networks"])
+        config's (`checkpoint.load_optimizer`), and a checkpoint without a slow value target
+        starts one from its value net (`ActorCritic.complete_state`)."""
+        self.load_state_dict(self.behavior.complete_state(state["networks"], "behavior."))
         for name, optimizer in self.optimizers.items():
             load_optimizer(optimizer, state["optimizers"][name])
         self.nonfinite_updates = state.get("nonfinite_updates", 0)

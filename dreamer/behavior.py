@@ -4,6 +4,7 @@ Shapes: H = horizon, N = number of start states (B * T of the replay batch).
 """
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import torch
@@ -73,6 +74,30 @@ class ActorCritic(nn.Module):
         self.value = DenseHead(feat_size, config.units, config.value_layers)
         self.objective = objective
         self.horizon, self.gamma, self.lambda_ = config.horizon, config.gamma, config.lambda_
+        # What the lambda-return bootstraps on: the value net itself (DreamerV1, 0) or a copy
+        # refreshed every `value_target_every` updates (DreamerV2's slow critic, 100).
+        self.target_every = config.value_target_every
+        if self.target_every:
+            self.target_value = copy.deepcopy(self.value).requires_grad_(False)
+            self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+
+    def complete_state(self, networks: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+        """A state_dict with this module's entries under `prefix`; one saved without a slow
+        target (DreamerV1's) gets one that starts as its value net, at update 0."""
+        if not self.target_every or f"{prefix}updates" in networks:
+            return networks
+        value = f"{prefix}value."
+        target = {f"{prefix}target_value.{k[len(value):]}": v
+                  for k, v in networks.items() if k.startswith(value)}
+        return {**networks, **target, f"{prefix}updates": torch.zeros((), dtype=torch.long)}
+
+    def after_update(self) -> None:
+        """Count one update; refresh the slow value target every `value_target_every`."""
+        if not self.target_every:
+            return
+        self.updates += 1
+        if int(self.updates) % self.target_every == 0:
+            self.target_value.load_state_dict(self.value.state_dict())
 
     def losses(self, post: State, rssm: RSSM, reward_head: nn.Module
                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
@@ -87,8 +112,9 @@ class ActorCritic(nn.Module):
         feat = RSSM.feat(imagined)
         reward = reward_head(feat).float()
         value = self.value(feat).float()
+        target = self.target_value(feat).float() if self.target_every else value
         discount = torch.full_like(reward[:-1], self.gamma)
-        returns = lambda_return(reward[:-1], value[:-1], discount, value[-1], self.lambda_)
+        returns = lambda_return(reward[:-1], target[:-1], discount, target[-1], self.lambda_)
         weight = torch.cumprod(torch.cat([torch.ones_like(discount[:1]), discount[:-1]], 0),
                                0).detach()
         traj_weight = self.objective.weights(imagined)

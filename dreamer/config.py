@@ -56,7 +56,8 @@ POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",
             "sim_buffer_size")
 NON_NEGATIVE = ("seed", "prefill", "train_steps", "pretrain", "expl_noise", "video_every",
                 "free_nats", "kl_scale", "min_std", "actor_min_std", "ode_dof",
-                "bird_reweight_clip", "bird_ent_alpha", "actor_entropy", "mf_start_steps",
+                "bird_reweight_clip", "bird_ent_alpha", "actor_entropy", "value_target_every",
+                "mf_start_steps",
                 "mf_update_after",
                 "td3_act_noise", "td3_target_noise", "td3_noise_clip", "sim_weight_decay",
                 "sim_updates", "sim_rollout")

@@ -1,3 +1,5 @@
+import copy
+
 import torch
 
 from dreamer.agent import Dreamer
@@ -68,3 +70,51 @@ def test_actor_and_value_losses_reach_their_networks(make_config, batch_for):
     assert metrics["actor_std"] > 4.0  # init_std 5 (debug keeps DreamerV1's)
     assert 0 <= metrics["action_bound_frac"] <= 1
     assert 0 < metrics["actor_mean_gain"] <= 1
+
+
+def test_value_target_off_is_dreamer_v1(make_config):
+    """value_target_every 0: no target module, the state_dict is DreamerV1's."""
+    agent = Dreamer(make_config(), 2, torch.device("cpu"))
+    assert not any("target_value" in k or k.endswith("updates") for k in agent.state_dict())
+
+
+def test_slow_value_target_bootstraps_and_refreshes(make_config, batch_for):
+    config = make_config(value_target_every=3)
+    torch.manual_seed(0)
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    behavior = agent.behavior
+    start = copy.deepcopy(behavior.value.state_dict())
+    for _ in range(2):
+        agent.update(batch_for(config))
+    # two updates: the value net moved, its target is still the copy from the start
+    assert int(behavior.updates) == 2
+    assert all(torch.equal(v, start[k]) for k, v in behavior.target_value.state_dict().items())
+    assert any(not torch.equal(v, start[k]) for k, v in behavior.value.state_dict().items())
+    # the lambda-return bootstraps on the target: changing it changes the actor loss
+    post = agent.world_model.loss(batch_for(config))[1].detach()
+    torch.manual_seed(1)
+    before = behavior.losses(post, agent.world_model.rssm, agent.world_model.reward)[0]
+    with torch.no_grad():
+        for param in behavior.target_value.parameters():
+            param.add_(0.1)
+    torch.manual_seed(1)
+    after = behavior.losses(post, agent.world_model.rssm, agent.world_model.reward)[0]
+    assert not torch.allclose(before, after)
+    agent.update(batch_for(config))  # the third: refreshed from the value net
+    assert all(torch.equal(v, behavior.value.state_dict()[k])
+               for k, v in behavior.target_value.state_dict().items())
+
+
+def test_slow_target_from_a_v1_checkpoint(make_config):
+    """Branching a DreamerV1 run with a slow target: it starts as the saved value net."""
+    v1 = Dreamer(make_config(), 2, torch.device("cpu"))
+    saved = v1.training_state()
+    torch.manual_seed(5)
+    agent = Dreamer(make_config(value_target_every=100), 2, torch.device("cpu"))
+    agent.load_training_state(saved)
+    assert int(agent.behavior.updates) == 0
+    for k, v in agent.behavior.target_value.state_dict().items():
+        assert torch.equal(v, v1.behavior.value.state_dict()[k])
+    resumed = Dreamer(make_config(value_target_every=100), 2, torch.device("cpu"))
+    resumed.load_training_state(agent.training_state())  # its own checkpoint loads as saved
+    assert torch.equal(resumed.behavior.updates, agent.behavior.updates)
