@@ -59,6 +59,10 @@ class RunCurve:
     stds: np.ndarray = field(default_factory=lambda: np.zeros(0))  # over episodes, ddof 0; NaN: not logged
     episodes: int = 1  # evaluation episodes per point
 
+    def __post_init__(self) -> None:
+        if len(self.stds) != len(self.steps):  # built without one std per evaluation
+            self.stds = np.full(len(self.steps), np.nan)
+
     def at(self, step: int) -> float | None:
         """The last eval return at or before `step`, if within one eval interval of it."""
         index = np.searchsorted(self.steps, step, side="right") - 1
@@ -235,7 +239,7 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
     for run in sorted(runs, key=lambda r: (r.task, r.variant, r.seed)):
         keep = run.steps <= step
         steps, returns = run.steps[keep], run.returns[keep]
-        stds = run.stds[keep] if len(run.stds) == len(run.steps) else np.full(len(returns), np.nan)
+        stds = run.stds[keep]
         if not len(returns):
             continue
         best = int(np.argmax(returns))

@@ -154,3 +154,12 @@ def test_keep_runs_copies_the_small_files_and_rebuilds_the_same_table(tmp_path):
     assert len(list((tmp_path / "out" / "runs").rglob("config.yaml"))) == 6
     again = report.summarise(report.load_runs(tmp_path / "out" / "runs"), 200)
     assert again == report.summarise(report.load_runs(tmp_path / "runs"), 200)
+
+
+def test_run_curve_without_stds_has_no_noise_floor():
+    """A curve built without one std per evaluation marks them not logged (NaN): its
+    holds row gets a ratio and no floor."""
+    run = report.RunCurve("t", "gru", 0, 100, np.array([100, 200, 300, 400]),
+                          np.array([10.0, 40.0, 30.0, 20.0]))
+    assert np.isnan(run.stds).all() and len(run.stds) == 4
+    assert "| 30.0 | 0.75 | – | **no** |" in report.holds_table([run], step=400)
