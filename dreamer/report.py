@@ -226,7 +226,9 @@ def noise_floor(level: float, stds: np.ndarray, episodes: int, draws: int = 4000
 def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
     """Markdown: per run, its best evaluation up to `step`, the mean of its last three, their
     ratio and whether the ratio is at least `hold` (runs with fewer than 3 evals: listed, no
-    verdict). A run whose best is <= 0 has no meaningful ratio and gets no verdict. The
+    verdict). A run whose best is <= 0 has no meaningful ratio and gets no verdict; nor does
+    one that has not reached `step` (no evaluation within one interval of it): its ratio so
+    far is shown, its verdict column says where it is. The
     noise floor column is `noise_floor` at the last-three level: a ratio near or below it is
     what evaluation noise alone gives a curve that neither rises nor falls."""
     lines = [f"Does learning hold? Mean of the last three evaluations (up to {step:,} env steps) "
@@ -245,17 +247,20 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
         best = int(np.argmax(returns))
         head = (f"| {run.task} | {run.variant} | {run.seed} | {len(returns)} | "
                 f"{returns[best]:.1f} ({int(steps[best]):,}) | ")
+        reached = run.at(step) is not None
+        verdict_text = "" if reached else f"not yet (last eval {int(steps[-1]):,})"
         if len(returns) < 3 or returns[best] <= 0:
-            lines.append(head + "– | – | – | – |")
+            lines.append(head + f"– | – | – | {verdict_text or '–'} |")
             continue
         last = float(returns[-3:].mean())
         ratio = last / float(returns[best])
-        total += 1
-        held += ratio >= hold
+        if reached:
+            total += 1
+            held += ratio >= hold
+            verdict_text = "yes" if ratio >= hold else "**no**"
         floor = noise_floor(last, stds, run.episodes)
         floor_text = "–" if np.isnan(floor) else f"{floor:.2f}"
-        lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | "
-                     f"{'yes' if ratio >= hold else '**no**'} |")
+        lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | {verdict_text} |")
     lines += ["", f"{held} of {total} runs with a verdict hold."]
     return "\n".join(lines) + "\n"
 

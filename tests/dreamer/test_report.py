@@ -93,7 +93,12 @@ def test_holds_table_applies_the_last_three_against_best_rule(tmp_path):
     text = report.holds_table(runs, step=500)
     assert "| dmc_cartpole_swingup | gru | 0 | 5 | 200.0 (200) | 170.0 | 0.85 | – | yes |" in text
     assert "| dmc_cartpole_swingup | gru | 1 | 5 | 200.0 (200) | 83.3 | 0.42 | – | **no** |" in text
-    assert "| dmc_cartpole_swingup | ode | 0 | 2 | 20.0 (200) | – | – | – | – |" in text
+    assert "| dmc_cartpole_swingup | ode | 0 | 2 | 20.0 (200) | – | – | – | not yet (last eval 200) |" in text
+    assert "1 of 2 runs with a verdict hold." in text
+    # a run short of the step shows its ratio so far, and no verdict
+    make_run(tmp_path, "dmc_walker_walk", "gru", 0, [50, 200, 180, 170])  # to 400 of 500
+    text = report.holds_table(report.load_runs(tmp_path), step=500)
+    assert "| dmc_walker_walk | gru | 0 | 4 | 200.0 (200) | 183.3 | 0.92 | – | not yet (last eval 400) |" in text
     assert "1 of 2 runs with a verdict hold." in text
     # only evaluations up to the step count: seed 1 at 300 has last three 80, 200, 140
     early = report.holds_table(runs, step=300)
