@@ -248,19 +248,18 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
         head = (f"| {run.task} | {run.variant} | {run.seed} | {len(returns)} | "
                 f"{returns[best]:.1f} ({int(steps[best]):,}) | ")
         reached = run.at(step) is not None
-        verdict_text = "" if reached else f"not yet (last eval {int(steps[-1]):,})"
+        not_yet = f"not yet (last eval {int(steps[-1]):,})"
         if len(returns) < 3 or returns[best] <= 0:
-            lines.append(head + f"– | – | – | {verdict_text or '–'} |")
+            lines.append(head + f"– | – | – | {'–' if reached else not_yet} |")
             continue
         last = float(returns[-3:].mean())
         ratio = last / float(returns[best])
-        if reached:
-            total += 1
-            held += ratio >= hold
-            verdict_text = "yes" if ratio >= hold else "**no**"
+        verdict = ("yes" if ratio >= hold else "**no**") if reached else not_yet
+        total += reached
+        held += reached and ratio >= hold
         floor = noise_floor(last, stds, run.episodes)
         floor_text = "–" if np.isnan(floor) else f"{floor:.2f}"
-        lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | {verdict_text} |")
+        lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | {verdict} |")
     lines += ["", f"{held} of {total} runs with a verdict hold."]
     return "\n".join(lines) + "\n"
 
