@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+import torch
+
+from dreamer import checkpoint
+from dreamer import config as configuration
+from dreamer.agent import Dreamer
+from dreamer.imagination_probe import (calibration_rows, load_agent, main, probe_episode,
+                                       summary, window_sums)
+from dreamer.replay import save_episode
+from dreamer.world_model import preprocess
+from models.rssm import RSSM
+
+
+def test_window_sums_are_the_next_horizon_rewards():
+    reward = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])  # reward[0]: before any action
+    np.testing.assert_allclose(window_sums(reward, 2), [3.0, 5.0, 7.0, 9.0])
+    np.testing.assert_allclose(window_sums(reward, 5), [15.0])
+
+
+def test_calibration_rows_bin_by_the_real_reward():
+    real = np.array([0.1, 0.2, 0.3, 0.7, 1.5])
+    predicted = np.array([0.0, 0.4, 0.3, 0.5, 0.9])
+    rows = calibration_rows(real, predicted, edges=(0.0, 0.25, 1.0))
+    assert [r[:2] for r in rows] == [("[0, 0.25)", 2), ("[0.25, 1)", 2), (">= 1", 1)]
+    assert rows[0][2:] == pytest.approx((0.15, 0.2))
+    assert rows[2][2:] == pytest.approx((1.5, 0.9))
+    assert np.isnan(calibration_rows(real, predicted, edges=(0.0, 5.0))[1][2])
+
+
+def _run(tmp_path, episode_for, episodes: int = 2, length: int = 12):
+    """A run folder as the trainer leaves it: config.yaml, checkpoint.pt, replay/."""
+    config = configuration.compose(["defaults", "debug"], "gru", {})
+    torch.manual_seed(0)
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    configuration.save(config, tmp_path / "config.yaml")
+    checkpoint.save(tmp_path / "checkpoint.pt", {"agent": agent.training_state()})
+    (tmp_path / "replay").mkdir()
+    for i in range(episodes):
+        save_episode(tmp_path / "replay", i, episode_for(length, seed=i))
+    return config, agent
+
+
+def test_replay_rollout_is_the_models_open_loop_prediction(tmp_path, episode_for):
+    config, saved = _run(tmp_path, episode_for)
+    agent = load_agent(tmp_path, 2)
+    assert all(torch.equal(a, b) for a, b in zip(agent.state_dict().values(),
+                                                  saved.state_dict().values()))
+    episode = episode_for(12, seed=0)
+    torch.manual_seed(1)
+    out = probe_episode(agent, episode, config.horizon)
+    starts = 13 - config.horizon
+    assert len(out["window"]) == len(out["replay_sum"]) == len(out["actor_sum"]) == starts
+    np.testing.assert_allclose(out["window"], window_sums(episode["reward"], config.horizon))
+    # the same draws: the posterior, then from each s_t the replay's next actions through
+    # `RSSM.imagine`, windows built one by one
+    model = agent.world_model
+    torch.manual_seed(1)
+    with torch.no_grad():
+        image = torch.as_tensor(episode["image"])[None]
+        action = torch.as_tensor(episode["action"])[None]
+        post, _ = model.rssm.observe(model.encoder(preprocess(image)), action)
+        windows = torch.stack([action[0, t + 1:t + 1 + config.horizon] for t in range(starts)])
+        prior = model.rssm.imagine(windows, post.map(lambda x: x[0, :starts]))
+        expected = model.reward(RSSM.feat(prior)).float().sum(1)
+    np.testing.assert_allclose(out["replay_sum"], expected.double().numpy(), rtol=1e-5)
+    assert not np.allclose(out["replay_sum"], out["actor_sum"])
+
+
+def test_summary_counts_every_start(tmp_path, episode_for):
+    config, _ = _run(tmp_path, episode_for, episodes=3)
+    text = summary(tmp_path, episodes=2, top=0.25)
+    starts = 2 * (13 - config.horizon)
+    assert "newest 2 episodes" in text
+    counts = [int(line.split("|")[2]) for line in text.splitlines() if line.startswith("| best")
+              or line.startswith("| the rest")]
+    assert sum(counts) == starts and len(counts) == 2
+
+
+def test_bad_arguments_and_missing_files(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main([str(tmp_path), "--top", "1.5"])
+    assert "--top 1.5" in capsys.readouterr().err
+    (tmp_path / "replay").mkdir()
+    assert main([str(tmp_path)]) == 2
+    assert "no readable episodes" in capsys.readouterr().err
