@@ -99,6 +99,16 @@ class ActorCritic(nn.Module):
         if int(self.updates) % self.target_every == 0:
             self.target_value.load_state_dict(self.value.state_dict())
 
+    def lambda_returns(self, feat: torch.Tensor, reward: torch.Tensor
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Imagined features [H, N, F] and rewards [H, N] -> the value net's estimates [H, N]
+        and the lambda-returns [H - 1, N] the actor maximises, bootstrapped on the value net
+        (DreamerV1) or on its slow copy (`value_target_every`)."""
+        value = self.value(feat).float()
+        target = self.target_value(feat).float() if self.target_every else value
+        discount = torch.full_like(reward[:-1], self.gamma)
+        return value, lambda_return(reward[:-1], target[:-1], discount, target[-1], self.lambda_)
+
     def losses(self, post: State, rssm: RSSM, reward_head: nn.Module
                ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
         """Actor and value losses from imagination started at every posterior state.
@@ -111,10 +121,8 @@ class ActorCritic(nn.Module):
                                                                         self.horizon)
         feat = RSSM.feat(imagined)
         reward = reward_head(feat).float()
-        value = self.value(feat).float()
-        target = self.target_value(feat).float() if self.target_every else value
+        value, returns = self.lambda_returns(feat, reward)
         discount = torch.full_like(reward[:-1], self.gamma)
-        returns = lambda_return(reward[:-1], target[:-1], discount, target[-1], self.lambda_)
         weight = torch.cumprod(torch.cat([torch.ones_like(discount[:1]), discount[:-1]], 0),
                                0).detach()
         traj_weight = self.objective.weights(imagined)

@@ -3,8 +3,8 @@ choose them? Two Markdown tables from a pixel run's checkpoint and replay (issue
 
     python -m dreamer.imagination_probe runs/x/dmc_cartpole_swingup/gru/s1 [--episodes 10]
 
-The newest `--episodes` episodes of the replay are filtered with the posterior, as in
-training. Then:
+The newest `--episodes` episodes of the replay are filtered with the posterior, each whole
+episode from its first frame (training filters chunks of `batch_length`). Then:
 
 1. Reward calibration: the reward head on the posterior states against the reward each step
    really earned, per bin of the real reward. A head that under-predicts the high bins has
@@ -13,7 +13,9 @@ training. Then:
    `horizon` steps twice, under the replay's own next actions a_{t+1..t+H} (open loop) and
    under the actor (its tanh mean: a deterministic version of the policy it trains). For
    each start: the real H-step reward sum, the imagined reward sums of both rollouts and
-   their lambda-returns (DreamerV1's actor objective, bootstrapped on the value net).
+   their lambda-returns R_0 at the start (bootstrapped as the actor's objective is; the
+   actor's loss averages all H - 1 of them, with the actor's samples and, under BIRD's
+   objective, trajectory weights, which the probe leaves out).
    Rows: the windows whose real reward sum is in the top `--top` share, and all the others.
    If, on the best windows, the replay's actions are worth more in imagination than the
    actor's, the model knows a better action sequence and the actor has not found it (a
@@ -33,7 +35,6 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import Dreamer
-from dreamer.behavior import lambda_return
 from dreamer.replay import load_episode
 from dreamer.report import print_each
 from dreamer.world_model import preprocess
@@ -51,8 +52,9 @@ def window_sums(reward: np.ndarray, horizon: int) -> np.ndarray:
 
 def calibration_rows(real: np.ndarray, predicted: np.ndarray,
                      edges: Sequence[float] = REWARD_BINS) -> list[tuple[str, int, float, float]]:
-    """Per bin of the real reward (lower edges `edges`, the last open above): its label, the
-    number of steps, the mean real and the mean predicted reward (NaN where empty)."""
+    """real, predicted: rewards per step [N]. Per bin of the real reward (lower edges `edges`,
+    the last open above): its label, the number of steps, the mean real and the mean
+    predicted reward (NaN where empty)."""
     rows = []
     for i, low in enumerate(edges):
         high = edges[i + 1] if i + 1 < len(edges) else np.inf
@@ -74,7 +76,7 @@ def load_agent(run: pathlib.Path, action_dim: int) -> Dreamer:
     if saved is None:
         raise FileNotFoundError(f"no checkpoint.pt in {run}")
     agent = Dreamer(config, action_dim, torch.device("cpu"))
-    agent.load_training_state(saved["agent"])
+    agent.load_state_dict(agent.behavior.complete_state(saved["agent"]["networks"], "behavior."))
     return agent.eval()
 
 
@@ -91,21 +93,21 @@ def _rollout_values(agent: Dreamer, states: State) -> tuple[torch.Tensor, torch.
     """Imagined states [H, N, ...] -> the imagined reward sum [N] and the lambda-return at
     the start [N], as the actor's objective computes it (bootstrapped on the value net)."""
     feat = RSSM.feat(states)
-    behavior = agent.behavior
     reward = agent.world_model.reward(feat).float()
-    value = behavior.value(feat).float()
-    discount = torch.full_like(reward[:-1], behavior.gamma)
-    returns = lambda_return(reward[:-1], value[:-1], discount, value[-1], behavior.lambda_)
+    _, returns = agent.behavior.lambda_returns(feat, reward)
     return reward.sum(0), returns[0]
 
 
 @torch.no_grad()
 def probe_episode(agent: Dreamer, episode: dict[str, np.ndarray], horizon: int
                   ) -> dict[str, np.ndarray]:
-    """One episode (arrays of L + 1 entries, L > horizon): the real and predicted reward per
+    """One episode (arrays of L + 1 entries, L >= horizon): the real and predicted reward per
     step [L] and, per start t in [0, L - horizon], the real window sum and the imagined
     reward sums and lambda-returns of the replay's actions and of the actor's. Each rollout
     draws its own prior samples, as imagination in training does."""
+    if len(episode["reward"]) <= horizon:
+        raise ValueError(f"an episode of {len(episode['reward']) - 1} steps is shorter than "
+                         f"the horizon {horizon}")
     model = agent.world_model
     image = torch.as_tensor(episode["image"])[None]
     action = torch.as_tensor(episode["action"], dtype=torch.float32)[None]
@@ -114,7 +116,7 @@ def probe_episode(agent: Dreamer, episode: dict[str, np.ndarray], horizon: int
     starts = len(episode["reward"]) - horizon  # s_0 .. s_{L - H}
     state = post.map(lambda x: x[0, :starts])
     # window t: the replay's actions a_{t+1} .. a_{t+H}, [starts, H, A]
-    windows = action[0, 1:].unfold(0, horizon, 1)[:starts].transpose(1, 2)
+    windows = action[0, 1:].unfold(0, horizon, 1).transpose(1, 2)
     replay = model.rssm.imagine(windows, state).map(lambda x: x.transpose(0, 1))
     actor, actor_state = [], state
     for _ in range(horizon):
@@ -137,7 +139,7 @@ def window_rows(parts: dict[str, np.ndarray], top: float) -> list[tuple[str, ...
     window = parts["window"]
     cut = np.quantile(window, 1.0 - top)
     rows = []
-    for label, inside in ((f"best {top:.0%} (real sum >= {cut:.2f})", window >= cut),
+    for label, inside in ((f"best (real sum >= {cut:.2f}, the top {top:.0%})", window >= cut),
                           ("the rest", window < cut)):
         if not inside.any():
             continue
@@ -152,6 +154,7 @@ def window_rows(parts: dict[str, np.ndarray], top: float) -> list[tuple[str, ...
 
 def summary(run: pathlib.Path, episodes: int = 10, top: float = 0.1) -> str:
     """Both tables for `run` (a run folder with config.yaml, checkpoint.pt and replay/)."""
+    torch.manual_seed(0)  # the rollouts' prior draws: the same table for the same run
     chosen = newest_episodes(run, episodes)
     agent = load_agent(run, chosen[0]["action"].shape[-1])
     horizon = agent.behavior.horizon
@@ -180,7 +183,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--episodes {args.episodes}: must be at least 1")
     if not 0 < args.top < 1:
         parser.error(f"--top {args.top}: must be between 0 and 1")
-    torch.set_grad_enabled(False)
     return print_each(args.runs, lambda run: summary(run, args.episodes, args.top))
 
 

@@ -1,3 +1,6 @@
+import pathlib
+from typing import Callable
+
 import numpy as np
 import pytest
 import torch
@@ -28,7 +31,8 @@ def test_calibration_rows_bin_by_the_real_reward():
     assert np.isnan(calibration_rows(real, predicted, edges=(0.0, 5.0))[1][2])
 
 
-def _run(tmp_path, episode_for, episodes: int = 2, length: int = 12):
+def _run(tmp_path: pathlib.Path, episode_for: Callable, episodes: int = 2, length: int = 12
+         ) -> tuple[configuration.Config, Dreamer]:
     """A run folder as the trainer leaves it: config.yaml, checkpoint.pt, replay/."""
     config = configuration.compose(["defaults", "debug"], "gru", {})
     torch.manual_seed(0)
@@ -63,8 +67,23 @@ def test_replay_rollout_is_the_models_open_loop_prediction(tmp_path, episode_for
         windows = torch.stack([action[0, t + 1:t + 1 + config.horizon] for t in range(starts)])
         prior = model.rssm.imagine(windows, post.map(lambda x: x[0, :starts]))
         expected = model.reward(RSSM.feat(prior)).float().sum(1)
+        predicted = model.reward(RSSM.feat(post)[0]).float()[1:]
     np.testing.assert_allclose(out["replay_sum"], expected.double().numpy(), rtol=1e-5)
+    # the reward head at step t beside the reward step t earned (reward[0] left out)
+    np.testing.assert_allclose(out["predicted"], predicted.double().numpy(), rtol=1e-5)
+    np.testing.assert_array_equal(out["real"], episode["reward"][1:])
     assert not np.allclose(out["replay_sum"], out["actor_sum"])
+
+
+def test_a_run_made_before_newer_config_keys_loads(tmp_path, episode_for):
+    config, saved = _run(tmp_path, episode_for)
+    old = {k: v for k, v in config.items() if k != "value_target_every"}
+    configuration.save(configuration.Config(old), tmp_path / "config.yaml")
+    agent = load_agent(tmp_path, 2)
+    assert agent.behavior.target_every == 0
+    assert torch.equal(agent.behavior.value.net[0].weight, saved.behavior.value.net[0].weight)
+    with pytest.raises(ValueError, match="shorter than the horizon"):
+        probe_episode(agent, episode_for(config.horizon - 1), config.horizon)
 
 
 def test_summary_counts_every_start(tmp_path, episode_for):
