@@ -91,7 +91,7 @@ def newest_episodes(run: pathlib.Path, count: int) -> list[dict[str, np.ndarray]
 
 def _rollout_values(agent: Dreamer, states: State) -> tuple[torch.Tensor, torch.Tensor]:
     """Imagined states [H, N, ...] -> the imagined reward sum [N] and the lambda-return at
-    the start [N], as the actor's objective computes it (bootstrapped on the value net)."""
+    the start [N], from `ActorCritic.lambda_returns` (bootstrapped as the actor's loss is)."""
     feat = RSSM.feat(states)
     reward = agent.world_model.reward(feat).float()
     _, returns = agent.behavior.lambda_returns(feat, reward)
