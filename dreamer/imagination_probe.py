@@ -1,7 +1,7 @@
 """Does the world model see what the replay's best moments are worth, and does the actor
 choose them? Two Markdown tables from a pixel run's checkpoint and replay (issue #18).
 
-    python -m dreamer.imagination_probe runs/x/dmc_cartpole_swingup/gru/s1 [--episodes 10]
+    python -m dreamer.imagination_probe runs/x/dmc_cartpole_swingup/gru/s1 [--episodes 10] [--own 10]
 
 The newest `--episodes` episodes of the replay are filtered with the posterior, each whole
 episode from its first frame (training filters chunks of `batch_length`). Then:
@@ -21,6 +21,10 @@ episode from its first frame (training filters chunks of `batch_length`). Then:
    actor's, the model knows a better action sequence and the actor has not found it (a
    local optimum of the policy); if the model values the replay's actions below what they
    really earned, the model is the limit.
+3. With `--own N`: N episodes of the actor itself, under the run's evaluation rule in a new
+   env (seed `OWN_SEED` + the run's seed), probed as in 2. Their open-loop imagined reward
+   (the same actions) against what they really earned: a model that rates the actor's own
+   behaviour far above its real reward is being exploited by the actor.
 """
 from __future__ import annotations
 
@@ -37,10 +41,13 @@ from dreamer import config as configuration
 from dreamer.agent import Dreamer
 from dreamer.replay import load_episode
 from dreamer.report import print_each
+from dreamer.trainer import run_episode
+from envs import make_env
 from dreamer.world_model import preprocess
 from models.rssm import RSSM, State, stack_states
 
 REWARD_BINS = (0.0, 0.25, 0.5, 1.0)  # lower edges of the real-reward bins per agent step
+OWN_SEED = 20_000  # + the run's seed: the env of `--own`, apart from training's and evaluation's
 
 
 def window_sums(reward: np.ndarray, horizon: int) -> np.ndarray:
@@ -66,12 +73,18 @@ def calibration_rows(real: np.ndarray, predicted: np.ndarray,
     return rows
 
 
-def load_agent(run: pathlib.Path, action_dim: int) -> Dreamer:
-    """The run's networks from `checkpoint.pt` (fp32, on CPU), built from its config.yaml
-    (keys added to the code after the run was made take their `defaults` values)."""
+def load_config(run: pathlib.Path) -> configuration.Config:
+    """The run's config.yaml, for fp32 on CPU (keys added to the code after the run was made
+    take their `defaults` values)."""
     config = configuration.Config(configuration.load_blocks()["defaults"])
     config.update(configuration.load(run / "config.yaml"))
     config.update(device="cpu", precision="32", compile=False)
+    return config
+
+
+def load_agent(run: pathlib.Path, action_dim: int) -> Dreamer:
+    """The run's networks from `checkpoint.pt` (fp32, on CPU), built from its config.yaml."""
+    config = load_config(run)
     saved = checkpoint.load(run / "checkpoint.pt")
     if saved is None:
         raise FileNotFoundError(f"no checkpoint.pt in {run}")
@@ -133,6 +146,41 @@ def probe_episode(agent: Dreamer, episode: dict[str, np.ndarray], horizon: int
             "actor_return": actor_return.double().numpy()}
 
 
+def own_episodes(agent: Dreamer, config: configuration.Config, count: int, seed: int
+                 ) -> list[dict[str, np.ndarray]]:
+    """`count` episodes of the actor under the evaluation rule (`eval_action`), in a new env
+    of the run's task made with `seed`; the rule's draws (if any) seeded with it too."""
+    env = make_env(config, seed)
+
+    def policy(image: np.ndarray, state: tuple | None) -> tuple[np.ndarray, tuple]:
+        action, state = agent.act(torch.from_numpy(image)[None], state, explore=False)
+        return action[0].float().numpy(), state
+
+    with torch.no_grad(), torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return [run_episode(env, policy) for _ in range(count)]
+
+
+def own_row(episodes: list[dict[str, np.ndarray]], parts: dict[str, np.ndarray]) -> tuple[str, ...]:
+    """The own-episodes table's row: episodes, return mean ± std, and per start the mean real
+    window sum beside the imagined ones (`probe_episode`'s parts, concatenated)."""
+    returns = [float(e["reward"].sum()) for e in episodes]
+    return (str(len(episodes)), f"{np.mean(returns):.1f} ± {np.std(returns):.1f}",
+            f"{parts['window'].mean():.2f}", f"{parts['replay_sum'].mean():.2f}",
+            f"{parts['actor_sum'].mean():.2f}",
+            f"{parts['replay_sum'].mean() / max(parts['window'].mean(), 1e-9):.2f}")
+
+
+OWN_HEADER = ["| episodes | return | real reward sum | imagined: the same actions | "
+              "imagined: actor's | imagined / real |", "|---" * 6 + "|"]
+
+
+def probe_all(agent: Dreamer, episodes: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """`probe_episode` on each episode, its arrays concatenated."""
+    probes = [probe_episode(agent, e, agent.behavior.horizon) for e in episodes]
+    return {k: np.concatenate([p[k] for p in probes]) for k in probes[0]}
+
+
 def window_rows(parts: dict[str, np.ndarray], top: float) -> list[tuple[str, ...]]:
     """The imagination table's rows: the top `top` share of windows by real reward sum, and
     the rest. parts: the concatenated per-window arrays of `probe_episode`."""
@@ -152,14 +200,14 @@ def window_rows(parts: dict[str, np.ndarray], top: float) -> list[tuple[str, ...
     return rows
 
 
-def summary(run: pathlib.Path, episodes: int = 10, top: float = 0.1) -> str:
-    """Both tables for `run` (a run folder with config.yaml, checkpoint.pt and replay/)."""
+def summary(run: pathlib.Path, episodes: int = 10, top: float = 0.1, own: int = 0) -> str:
+    """The tables for `run` (a run folder with config.yaml, checkpoint.pt and replay/); the
+    third, of `own` episodes of the actor, where own > 0."""
     torch.manual_seed(0)  # the rollouts' prior draws: the same table for the same run
     chosen = newest_episodes(run, episodes)
     agent = load_agent(run, chosen[0]["action"].shape[-1])
     horizon = agent.behavior.horizon
-    probes = [probe_episode(agent, e, horizon) for e in chosen]
-    parts = {k: np.concatenate([p[k] for p in probes]) for k in probes[0]}
+    parts = probe_all(agent, chosen)
     lines = [f"{run}: newest {len(chosen)} episodes, horizon {horizon}", "",
              "| real reward per step | steps | real mean | predicted mean |", "|---|---|---|---|"]
     for label, count, real, predicted in calibration_rows(parts["real"], parts["predicted"]):
@@ -168,6 +216,13 @@ def summary(run: pathlib.Path, episodes: int = 10, top: float = 0.1) -> str:
               "imagined: actor's | lambda-return: replay's actions | lambda-return: actor's | "
               "share where the replay's is higher |", "|---" * 8 + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in window_rows(parts, top)]
+    if own:
+        config = load_config(run)
+        seed = OWN_SEED + config.seed
+        mine = own_episodes(agent, config, own, seed)
+        lines += ["", f"The actor's own episodes ({config.eval_action}, env seed {seed}), per "
+                  f"start, {horizon}-step windows:", "", *OWN_HEADER,
+                  "| " + " | ".join(own_row(mine, probe_all(agent, mine))) + " |"]
     return "\n".join(lines)
 
 
@@ -178,12 +233,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=10, help="newest episodes to probe")
     parser.add_argument("--top", type=float, default=0.1,
                         help="share of windows, by real reward sum, in the first row (0-1)")
+    parser.add_argument("--own", type=int, default=0,
+                        help="episodes of the actor to run and probe (0: none; renders)")
     args = parser.parse_args(argv)
+    if args.own < 0:
+        parser.error(f"--own {args.own}: must be 0 or more")
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes}: must be at least 1")
     if not 0 < args.top < 1:
         parser.error(f"--top {args.top}: must be between 0 and 1")
-    return print_each(args.runs, lambda run: summary(run, args.episodes, args.top))
+    return print_each(args.runs, lambda run: summary(run, args.episodes, args.top, args.own))
 
 
 if __name__ == "__main__":

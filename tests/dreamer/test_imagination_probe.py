@@ -8,8 +8,8 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import Dreamer
-from dreamer.imagination_probe import (calibration_rows, load_agent, main, probe_episode,
-                                       summary, window_sums)
+from dreamer.imagination_probe import (OWN_SEED, calibration_rows, load_agent, load_config, main,
+                                       own_episodes, probe_episode, summary, window_sums)
 from dreamer.replay import save_episode
 from dreamer.world_model import preprocess
 from models.rssm import RSSM
@@ -31,12 +31,12 @@ def test_calibration_rows_bin_by_the_real_reward():
     assert np.isnan(calibration_rows(real, predicted, edges=(0.0, 5.0))[1][2])
 
 
-def _run(tmp_path: pathlib.Path, episode_for: Callable, episodes: int = 2, length: int = 12
-         ) -> tuple[configuration.Config, Dreamer]:
+def _run(tmp_path: pathlib.Path, episode_for: Callable, episodes: int = 2, length: int = 12,
+         action_dim: int = 2) -> tuple[configuration.Config, Dreamer]:
     """A run folder as the trainer leaves it: config.yaml, checkpoint.pt, replay/."""
     config = configuration.compose(["defaults", "debug"], "gru", {})
     torch.manual_seed(0)
-    agent = Dreamer(config, 2, torch.device("cpu"))
+    agent = Dreamer(config, action_dim, torch.device("cpu"))
     configuration.save(config, tmp_path / "config.yaml")
     checkpoint.save(tmp_path / "checkpoint.pt", {"agent": agent.training_state()})
     (tmp_path / "replay").mkdir()
@@ -103,3 +103,22 @@ def test_bad_arguments_and_missing_files(tmp_path, capsys):
     (tmp_path / "replay").mkdir()
     assert main([str(tmp_path)]) == 2
     assert "no readable episodes" in capsys.readouterr().err
+
+
+def test_own_episodes_follow_the_evaluation_rule_and_are_probed(tmp_path, episode_for):
+    """--own: episodes of the actor in the run's task (debug: cartpole, 1 action), the
+    evaluation rule's actions, the same for the same seed; the summary gets their row."""
+    one_action = lambda length, seed: episode_for(length, action_dim=1, seed=seed)
+    config, _ = _run(tmp_path, one_action, action_dim=1)
+    agent = load_agent(tmp_path, 1)
+    first, again = (own_episodes(agent, load_config(tmp_path), 2, seed=5) for _ in range(2))
+    assert len(first) == 2 and len(first[0]["reward"]) == config.time_limit // config.action_repeat + 1
+    np.testing.assert_array_equal(first[0]["action"], again[0]["action"])
+    assert np.abs(first[0]["action"]).max() <= 1
+    text = summary(tmp_path, episodes=2, own=2)
+    assert "The actor's own episodes" in text
+    row = text.splitlines()[-1].split("|")
+    mine = own_episodes(agent, load_config(tmp_path), 2, seed=OWN_SEED + config.seed)
+    mean = np.mean([e["reward"].sum() for e in mine])
+    assert row[1].strip() == "2" and row[2].strip().startswith(f"{mean:.1f} ±")
+    assert np.isfinite(float(row[6]))  # imagined / real

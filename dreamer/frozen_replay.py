@@ -1,0 +1,112 @@
+"""Do more updates, without new data, end a fall? Continue a pixel run's training on a copy
+of its replay, frozen, and evaluate as it goes (issue #18).
+
+    python -m dreamer.frozen_replay runs/x/dmc_cartpole_swingup/gru/s0 --out runs/frozen/s0 \
+        --updates 1000 --every 250 [--eval_episodes 10]
+
+The run folder's config.yaml, checkpoint.pt and replay/ are copied to --out (which must not
+exist yet); the trainer resumes the copy (the same networks, optimisers and RNG streams) and
+gives it `--updates` more updates on batches of that replay, collecting nothing. Before the
+first update and after every `--every`: the evaluation return (the run's evaluation rule, its
+evaluation env) and, on those evaluation episodes, the imagination probe's reading: the real
+`horizon`-step reward from each posterior state against the model's open-loop imagined reward
+under the same actions. If the return recovers here, the updates end a fall; if it recovers
+only in the online run, the new episodes do. Writes results.md to --out after each row.
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+import shutil
+import sys
+import time
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from dreamer import config as configuration
+from dreamer.checkpoint import atomic_write
+from dreamer.imagination_probe import OWN_HEADER, own_row, probe_all
+from dreamer.trainer import Trainer, run_episode
+
+HEADER = ["| extra updates | " + OWN_HEADER[0][2:] + " model loss | reward loss |",
+          "|---" * 9 + "|"]
+
+
+def copy_run(run: pathlib.Path, out: pathlib.Path) -> None:
+    """config.yaml, checkpoint.pt and replay/ of `run` into the new folder `out`."""
+    missing = [name for name in ("config.yaml", "checkpoint.pt", "replay")
+               if not (run / name).exists()]
+    if missing:
+        raise FileNotFoundError(f"{run} has no {', '.join(missing)} (a finished run's "
+                                f"checkpoint and replay, or a frozen copy of them, are needed)")
+    if out.exists():
+        raise FileExistsError(f"--out {out} exists; give a new folder")
+    out.mkdir(parents=True)
+    for name in ("config.yaml", "checkpoint.pt"):
+        shutil.copy2(run / name, out / name)
+    shutil.copytree(run / "replay", out / "replay")
+
+
+def evaluation_row(trainer: Trainer, episodes: int, updates: int,
+                   losses: list[tuple[float, float]]) -> str:
+    """One results row: `episodes` evaluation episodes, probed; mean losses since the last row."""
+    agent = trainer.agent
+    chosen = [run_episode(trainer.eval_env, trainer.agent_policy(explore=False))
+              for _ in range(episodes)]
+    with torch.random.fork_rng(devices=[]), torch.no_grad():  # the training stream stays as it was
+        torch.manual_seed(updates)
+        parts = probe_all(agent, chosen)
+    model, reward = (f"{np.mean([l[i] for l in losses]):.4g}" if losses else "-" for i in (0, 1))
+    return "| " + " | ".join((str(updates), *own_row(chosen, parts), model, reward)) + " |"
+
+
+def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: int,
+                    eval_episodes: int) -> str:
+    """Copy `run` to `out`, continue it `updates` updates on its frozen replay; the table."""
+    copy_run(run, out)
+    config = configuration.Config(configuration.load_blocks()["defaults"])
+    config.update(configuration.load(out / "config.yaml"))
+    config.update(video_every=0)
+    trainer = Trainer(config, out)
+    lines = [f"{run}, continued on its frozen replay ({trainer.replay.total_steps} agent steps, "
+             f"{len(trainer.replay.episodes)} episodes) from env step {trainer.step}; "
+             f"{eval_episodes} evaluation episodes per row ({config.eval_action}); the "
+             f"windows are {trainer.agent.behavior.horizon} steps", "", *HEADER]
+    losses: list[tuple[float, float]] = []
+    start = time.time()
+    for done in range(updates + 1):
+        if done % every == 0 or done == updates:
+            lines.append(evaluation_row(trainer, eval_episodes, done, losses))
+            atomic_write(out / "results.md", "\n".join(lines) + "\n")
+            print(lines[-1], f"({time.time() - start:.0f} s)", flush=True)
+            losses = []
+        if done < updates:
+            metrics = trainer.agent.update(trainer.sample_batch())
+            losses.append((float(metrics["model_loss"]), float(metrics["reward_loss"])))
+    trainer.logger.close()
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=pathlib.Path, help="run folder (config.yaml, checkpoint.pt, replay/)")
+    parser.add_argument("--out", type=pathlib.Path, required=True, help="a new folder for the copy")
+    parser.add_argument("--updates", type=int, default=1000, help="updates to add")
+    parser.add_argument("--every", type=int, default=250, help="updates between evaluations")
+    parser.add_argument("--eval_episodes", type=int, default=10, help="episodes per evaluation")
+    args = parser.parse_args(argv)
+    for name in ("updates", "every", "eval_episodes"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} {getattr(args, name)}: must be at least 1")
+    try:
+        print(continue_frozen(args.run, args.out, args.updates, args.every, args.eval_episodes))
+    except (FileNotFoundError, FileExistsError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""Continuing a run on its frozen replay: a copy, no new data, rows every --every updates."""
+import pytest
+
+from dreamer.config import compose
+from dreamer.frozen_replay import main
+from dreamer.trainer import Trainer
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("frozen") / "run"
+    Trainer(compose(["defaults", "debug"], "gru", {"steps": 200}), run).run()
+    return run
+
+
+def test_continues_a_copy_and_leaves_the_run_alone(finished_run, tmp_path, capsys):
+    before = {p.name: p.read_bytes() for p in (finished_run / "replay").iterdir()}
+    saved = (finished_run / "checkpoint.pt").read_bytes()
+    out = tmp_path / "out"
+    assert main([str(finished_run), "--out", str(out), "--updates", "3", "--every", "2",
+                 "--eval_episodes", "1"]) == 0
+    assert (finished_run / "checkpoint.pt").read_bytes() == saved
+    assert {p.name: p.read_bytes() for p in (finished_run / "replay").iterdir()} == before
+    assert sorted(p.name for p in (out / "replay").iterdir()) == sorted(before)  # nothing collected
+    rows = [line.split("|") for line in (out / "results.md").read_text().splitlines()
+            if line.startswith("| ") and line[2].isdigit()]
+    assert [r[1].strip() for r in rows] == ["0", "2", "3"]
+    assert rows[0][-3].strip() == "-" and float(rows[1][-3]) > 0  # the model loss since the last row
+    assert all(r[2].strip() == "1" for r in rows)  # evaluation episodes per row
+    assert "continued on its frozen replay" in capsys.readouterr().out
+
+
+def test_bad_input_is_refused_before_anything_is_written(finished_run, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main([str(finished_run), "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err and not any(out.iterdir())
+    assert main([str(tmp_path / "nothing"), "--out", str(tmp_path / "new")]) == 2
+    assert "has no config.yaml, checkpoint.pt, replay" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
+    with pytest.raises(SystemExit):
+        main([str(finished_run), "--out", str(tmp_path / "new"), "--every", "0"])
+    assert "--every 0: must be at least 1" in capsys.readouterr().err
