@@ -53,6 +53,9 @@ def make_adam(params: list[nn.Parameter], lr: float, eps: float) -> torch.optim.
     return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
 
 
+NETWORKS = ("model", "actor", "value")  # each with its own optimiser
+
+
 class Dreamer(nn.Module):
     """DreamerV1 with a pluggable RSSM cell (`config.cell`) and objective (`config.objective`).
 
@@ -90,19 +93,21 @@ class Dreamer(nn.Module):
         return torch.autocast(self.device.type, dtype=torch.bfloat16,
                               enabled=self.precision == "bf16")
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def update(self, batch: dict[str, torch.Tensor],
+               networks: tuple[str, ...] = NETWORKS) -> dict[str, torch.Tensor]:
         """One Dreamer update. batch: image uint8 [B, T, 3, 64, 64], action [B, T, A],
         reward [B, T] on the agent's device.
 
         As in Dreamer, all three losses use the parameters from before this update. If any
         gradient norm is not finite, no parameter changes (`nonfinite_updates` counts).
+        `networks`: those that step (a diagnostic may hold some fixed; training steps all).
         Returns detached scalar metrics (no host sync beyond one finiteness check).
         """
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
         post, metrics = self.model_gradients(batch)
         metrics.update(self.behavior_gradients(post.detach()))
-        metrics.update(self.step_optimizers(("model", "actor", "value")))
+        metrics.update(self.step_optimizers(networks))
         self.behavior.after_update()
         for name, value in self.world_model.rssm.cell.stats().items():
             metrics[name] = torch.tensor(value)

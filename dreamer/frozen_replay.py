@@ -2,7 +2,7 @@
 of its replay, frozen, and evaluate as it goes (issue #18).
 
     python -m dreamer.frozen_replay runs/x/dmc_cartpole_swingup/gru/s0 --out runs/frozen/s0 \
-        --updates 1000 --every 250 [--eval_episodes 10]
+        --updates 1000 --every 250 [--eval_episodes 10] [--train actor value]
 
 The run folder's config.yaml, checkpoint.pt and replay/ are copied to --out (which must not
 exist yet); the trainer resumes the copy (the same networks, optimisers and RNG streams) and
@@ -11,7 +11,9 @@ first update and after every `--every`: the evaluation return (the run's evaluat
 evaluation env) and, on those evaluation episodes, the imagination probe's reading: the real
 `horizon`-step reward from each posterior state against the model's open-loop imagined reward
 under the same actions. If the return recovers here, the updates end a fall; if it recovers
-only in the online run, the new episodes do. Writes results.md to --out after each row.
+only in the online run, the new episodes do. `--train` names the networks that step (the
+others stay as the checkpoint has them): `--train actor value` asks whether the behaviour
+recovers on a fixed world model. Writes results.md to --out after each row.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ import numpy as np
 import torch
 
 from dreamer import config as configuration
+from dreamer.agent import NETWORKS
 from dreamer.checkpoint import atomic_write
 from dreamer.imagination_probe import OWN_HEADER, own_row, probe_all
 from dreamer.trainer import Trainer, run_episode
@@ -63,15 +66,17 @@ def evaluation_row(trainer: Trainer, episodes: int, updates: int,
 
 
 def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: int,
-                    eval_episodes: int) -> str:
-    """Copy `run` to `out`, continue it `updates` updates on its frozen replay; the table."""
+                    eval_episodes: int, networks: Sequence[str] = NETWORKS) -> str:
+    """Copy `run` to `out`, continue it `updates` updates on its frozen replay, stepping the
+    `networks` only; the table."""
     copy_run(run, out)
     config = configuration.Config(configuration.load_blocks()["defaults"])
     config.update(configuration.load(out / "config.yaml"))
     config.update(video_every=0)
     trainer = Trainer(config, out)
     lines = [f"{run}, continued on its frozen replay ({trainer.replay.total_steps} agent steps, "
-             f"{len(trainer.replay.episodes)} episodes) from env step {trainer.step}; "
+             f"{len(trainer.replay.episodes)} episodes) from env step {trainer.step}, "
+             f"stepping {' '.join(networks)}; "
              f"{eval_episodes} evaluation episodes per row ({config.eval_action}); the "
              f"windows are {trainer.agent.behavior.horizon} steps", "", *HEADER]
     losses: list[tuple[float, float]] = []
@@ -83,7 +88,7 @@ def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: i
             print(lines[-1], f"({time.time() - start:.0f} s)", flush=True)
             losses = []
         if done < updates:
-            metrics = trainer.agent.update(trainer.sample_batch())
+            metrics = trainer.agent.update(trainer.sample_batch(), tuple(networks))
             losses.append((float(metrics["model_loss"]), float(metrics["reward_loss"])))
     trainer.logger.close()
     return "\n".join(lines)
@@ -96,12 +101,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--updates", type=int, default=1000, help="updates to add")
     parser.add_argument("--every", type=int, default=250, help="updates between evaluations")
     parser.add_argument("--eval_episodes", type=int, default=10, help="episodes per evaluation")
+    parser.add_argument("--train", nargs="+", choices=NETWORKS, default=list(NETWORKS),
+                        help="the networks that step (default: all)")
     args = parser.parse_args(argv)
     for name in ("updates", "every", "eval_episodes"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} {getattr(args, name)}: must be at least 1")
     try:
-        print(continue_frozen(args.run, args.out, args.updates, args.every, args.eval_episodes))
+        print(continue_frozen(args.run, args.out, args.updates, args.every, args.eval_episodes,
+                              args.train))
     except (FileNotFoundError, FileExistsError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

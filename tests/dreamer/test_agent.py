@@ -24,6 +24,19 @@ def test_update_changes_all_networks_and_is_finite(variant, make_config, batch_f
         assert changed, f"{prefix} did not change"
 
 
+def test_update_steps_only_the_named_networks(make_config, batch_for):
+    config = make_config()
+    torch.manual_seed(0)
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    before = copy.deepcopy(agent.state_dict())
+    agent.update(batch_for(config), networks=("actor", "value"))
+    after = agent.state_dict()
+    moved = {k for k in after if not torch.equal(after[k], before[k])}
+    assert not any(k.startswith("world_model.") for k in moved)
+    assert any(k.startswith("behavior.actor") for k in moved)
+    assert any(k.startswith("behavior.value") for k in moved)
+
+
 def test_nonfinite_update_is_skipped(make_config, batch_for):
     config = make_config()
     agent = Dreamer(config, 2, torch.device("cpu"))

@@ -1,6 +1,7 @@
 """Continuing a run on its frozen replay: a copy, no new data, rows every --every updates."""
 import pytest
 
+from dreamer.agent import NETWORKS, Dreamer
 from dreamer.config import compose
 from dreamer.frozen_replay import main
 from dreamer.trainer import Trainer
@@ -28,6 +29,19 @@ def test_continues_a_copy_and_leaves_the_run_alone(finished_run, tmp_path, capsy
     assert rows[0][-3].strip() == "-" and float(rows[1][-3]) > 0  # the model loss since the last row
     assert all(r[2].strip() == "1" for r in rows)  # evaluation episodes per row
     assert "continued on its frozen replay" in capsys.readouterr().out
+
+
+def test_train_holds_the_other_networks_fixed(finished_run, tmp_path, monkeypatch):
+    stepped, update = [], Dreamer.update
+    monkeypatch.setattr(Dreamer, "update", lambda self, batch, networks=NETWORKS:
+                        stepped.append(networks) or update(self, batch, networks))
+    out = tmp_path / "out"
+    assert main([str(finished_run), "--out", str(out), "--updates", "2", "--every", "2",
+                 "--eval_episodes", "1", "--train", "actor", "value"]) == 0
+    assert "stepping actor value" in (out / "results.md").read_text()
+    assert stepped == [("actor", "value")] * 2
+    with pytest.raises(SystemExit):
+        main([str(finished_run), "--out", str(tmp_path / "new"), "--train", "decoder"])
 
 
 def test_bad_input_is_refused_before_anything_is_written(finished_run, tmp_path, capsys):
