@@ -2,7 +2,7 @@
 of its replay, frozen, and evaluate as it goes (issue #18).
 
     python -m dreamer.frozen_replay runs/x/dmc_cartpole_swingup/gru/s0 --out runs/frozen/s0 \
-        --updates 1000 --every 250 [--eval_episodes 10] [--train actor value]
+        --updates 1000 --every 250 [--eval_episodes 10] [--train actor value] [--value_target_every 100]
 
 The run folder's config.yaml, checkpoint.pt and replay/ are copied to --out (which must not
 exist yet); the trainer resumes the copy (the same networks, optimisers and RNG streams) and
@@ -13,7 +13,9 @@ evaluation env) and, on those evaluation episodes, the imagination probe's readi
 under the same actions. If the return recovers here, the updates end a fall; if it recovers
 only in the online run, the new episodes do. `--train` names the networks that step (the
 others stay as the checkpoint has them): `--train actor value` asks whether the behaviour
-recovers on a fixed world model. Writes results.md to --out after each row.
+recovers on a fixed world model. Other flags set config keys as in train.py (those that keep
+the networks' shapes: a learning rate, `value_target_every`, ...); the copy's config.yaml
+records them. Writes results.md to --out after each row.
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ import pathlib
 import shutil
 import sys
 import time
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -66,17 +68,21 @@ def evaluation_row(trainer: Trainer, episodes: int, updates: int,
 
 
 def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: int,
-                    eval_episodes: int, networks: Sequence[str] = NETWORKS) -> str:
+                    eval_episodes: int, networks: Sequence[str] = NETWORKS,
+                    overrides: dict[str, Any] | None = None) -> str:
     """Copy `run` to `out`, continue it `updates` updates on its frozen replay, stepping the
-    `networks` only; the table."""
-    copy_run(run, out)
+    `networks` only, with the config `overrides`; the table."""
     config = configuration.Config(configuration.load_blocks()["defaults"])
-    config.update(configuration.load(out / "config.yaml"))
+    config.update(configuration.load(run / "config.yaml") if (run / "config.yaml").exists() else {})
+    config.update(**(overrides or {}))
+    configuration.validate(config)  # before anything is written
+    copy_run(run, out)
     config.update(video_every=0)
     trainer = Trainer(config, out)
     lines = [f"{run}, continued on its frozen replay ({trainer.replay.total_steps} agent steps, "
              f"{len(trainer.replay.episodes)} episodes) from env step {trainer.step}, "
-             f"stepping {' '.join(networks)}; "
+             f"stepping {' '.join(networks)}"
+             + "".join(f", {k}={v}" for k, v in (overrides or {}).items()) + "; "
              f"{eval_episodes} evaluation episodes per row ({config.eval_action}); the "
              f"windows are {trainer.agent.behavior.horizon} steps", "", *HEADER]
     losses: list[tuple[float, float]] = []
@@ -103,14 +109,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--eval_episodes", type=int, default=10, help="episodes per evaluation")
     parser.add_argument("--train", nargs="+", choices=NETWORKS, default=list(NETWORKS),
                         help="the networks that step (default: all)")
-    args = parser.parse_args(argv)
+    args, rest = parser.parse_known_args(argv)
+    try:
+        overrides = configuration.parse_overrides(rest, configuration.load_blocks()["defaults"])
+    except configuration.ConfigError as error:
+        parser.error(str(error))
     for name in ("updates", "every", "eval_episodes"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} {getattr(args, name)}: must be at least 1")
     try:
         print(continue_frozen(args.run, args.out, args.updates, args.every, args.eval_episodes,
-                              args.train))
-    except (FileNotFoundError, FileExistsError) as error:
+                              args.train, overrides))
+    except (FileNotFoundError, FileExistsError, configuration.ConfigError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     return 0

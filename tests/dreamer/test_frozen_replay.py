@@ -2,7 +2,7 @@
 import pytest
 
 from dreamer.agent import NETWORKS, Dreamer
-from dreamer.config import compose
+from dreamer.config import compose, load
 from dreamer.frozen_replay import main
 from dreamer.trainer import Trainer
 
@@ -55,3 +55,18 @@ def test_bad_input_is_refused_before_anything_is_written(finished_run, tmp_path,
     with pytest.raises(SystemExit):
         main([str(finished_run), "--out", str(tmp_path / "new"), "--every", "0"])
     assert "--every 0: must be at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([str(finished_run), "--out", str(tmp_path / "new"), "--value_target_evry", "5"])
+    assert "unknown config key --value_target_evry" in capsys.readouterr().err
+    assert main([str(finished_run), "--out", str(tmp_path / "new"), "--actor_lr", "-1"]) == 2
+    assert "actor_lr=-1.0 must be > 0" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
+
+
+def test_config_keys_apply_to_the_copy(finished_run, tmp_path):
+    out = tmp_path / "out"
+    assert main([str(finished_run), "--out", str(out), "--updates", "1", "--every", "1",
+                 "--eval_episodes", "1", "--value_target_every", "5"]) == 0
+    assert "value_target_every=5" in (out / "results.md").read_text()
+    assert load(out / "config.yaml")["value_target_every"] == 5
+    assert load(finished_run / "config.yaml")["value_target_every"] == 0  # the run's own
