@@ -10,8 +10,9 @@ gives it `--updates` more updates on batches of that replay, collecting nothing.
 first update and after every `--every`: the evaluation return (the run's evaluation rule, its
 evaluation env) and, on those evaluation episodes, the imagination probe's reading: the real
 `horizon`-step reward from each posterior state against the model's open-loop imagined reward
-under the same actions. If the return recovers here, the updates end a fall; if it recovers
-only in the online run, the new episodes do. `--train` names the networks that step (the
+under the same actions, and the value net's bias on them (its estimate minus the discounted
+return the episode really got). If the return recovers here, the updates end a fall; if it
+recovers only in the online run, the new episodes do. `--train` names the networks that step (the
 others stay as the checkpoint has them): `--train actor value` asks whether the behaviour
 recovers on a fixed world model. Other flags set config keys as in train.py (those that keep
 the networks' shapes: a learning rate, `value_target_every`, ...); the copy's config.yaml
@@ -35,8 +36,8 @@ from dreamer.checkpoint import atomic_write
 from dreamer.imagination_probe import OWN_HEADER, own_row, probe_all
 from dreamer.trainer import Trainer, run_episode
 
-HEADER = ["| extra updates | " + OWN_HEADER[0][2:] + " model loss | reward loss |",
-          "|---" * 9 + "|"]
+HEADER = ["| extra updates | " + OWN_HEADER[0][2:] + " value bias | model loss | reward loss |",
+          "|---" * 10 + "|"]
 
 
 def copy_run(run: pathlib.Path, out: pathlib.Path) -> None:
@@ -56,15 +57,18 @@ def copy_run(run: pathlib.Path, out: pathlib.Path) -> None:
 
 def evaluation_row(trainer: Trainer, episodes: int, updates: int,
                    losses: list[tuple[float, float]]) -> str:
-    """One results row: `episodes` evaluation episodes, probed; mean losses since the last row."""
+    """One results row: `episodes` evaluation episodes, probed, and the value net's mean bias
+    on them (`Trainer.value_against_returns`); the mean losses since the last row."""
     agent = trainer.agent
     chosen = [run_episode(trainer.eval_env, trainer.agent_policy(explore=False))
               for _ in range(episodes)]
     with torch.random.fork_rng(devices=[]), torch.no_grad():  # the training stream stays as it was
         torch.manual_seed(updates)
         parts = probe_all(agent, chosen)
+        biases = [b["value_mc_bias"] for b in map(trainer.value_against_returns, chosen) if b]
+    bias = f"{np.mean(biases):+.2f}" if biases else "-"
     model, reward = (f"{np.mean([l[i] for l in losses]):.4g}" if losses else "-" for i in (0, 1))
-    return "| " + " | ".join((str(updates), *own_row(chosen, parts), model, reward)) + " |"
+    return "| " + " | ".join((str(updates), *own_row(chosen, parts), bias, model, reward)) + " |"
 
 
 def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: int,
