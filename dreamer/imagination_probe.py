@@ -41,7 +41,7 @@ from dreamer import config as configuration
 from dreamer.agent import Dreamer
 from dreamer.replay import load_episode
 from dreamer.report import print_each
-from dreamer.trainer import run_episode
+from dreamer.trainer import actor_policy, run_episode
 from envs import make_env
 from dreamer.world_model import preprocess
 from models.rssm import RSSM, State, stack_states
@@ -150,12 +150,7 @@ def own_episodes(agent: Dreamer, config: configuration.Config, count: int, seed:
                  ) -> list[dict[str, np.ndarray]]:
     """`count` episodes of the actor under the evaluation rule (`eval_action`), in a new env
     of the run's task made with `seed`; the rule's draws (if any) seeded with it too."""
-    env = make_env(config, seed)
-
-    def policy(image: np.ndarray, state: tuple | None) -> tuple[np.ndarray, tuple]:
-        action, state = agent.act(torch.from_numpy(image)[None], state, explore=False)
-        return action[0].float().numpy(), state
-
+    env, policy = make_env(config, seed), actor_policy(agent, explore=False)
     with torch.no_grad(), torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return [run_episode(env, policy) for _ in range(count)]

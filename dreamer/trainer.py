@@ -55,6 +55,16 @@ def run_episode(env: Any, policy: Policy, render: bool = True) -> dict[str, np.n
             "reward": np.asarray(rewards, np.float32)}
 
 
+def actor_policy(agent: Any, explore: bool) -> Policy:
+    """`run_episode`'s policy from a Dreamer agent: one uint8 frame in, one action out
+    (exploring, or the evaluation rule)."""
+    def policy(image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+        image = torch.from_numpy(image)[None].to(agent.device)
+        action, state = agent.act(image, state, explore)
+        return action[0].float().cpu().numpy(), state
+    return policy
+
+
 def return_to_go(reward: np.ndarray, gamma: float) -> np.ndarray:
     """G_t = sum_k gamma^k reward[t + k] over the rest of the episode: reward [L] -> [L]."""
     returns, last = np.zeros(len(reward), np.float64), 0.0
@@ -258,11 +268,7 @@ class Trainer(LoggedRun):
         return self.rng.uniform(-1, 1, self.env.action_dim).astype(np.float32), None
 
     def agent_policy(self, explore: bool) -> Policy:
-        def policy(image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
-            image = torch.from_numpy(image)[None].to(self.device)
-            action, state = self.agent.act(image, state, explore)
-            return action[0].float().cpu().numpy(), state
-        return policy
+        return actor_policy(self.agent, explore)
 
     # -- logging --------------------------------------------------------------------------
     def log_if_due(self) -> None:
