@@ -37,6 +37,8 @@ defaults:
   log_every: 1000           # env steps between scalar logs
   video_every: 50000        # env steps between open-loop and eval videos (0: never)
   checkpoint_every: 10000   # env steps between checkpoints (and always at the end)
+  keep_checkpoints: false   # pixel runs, true: each checkpoint also stays as
+                            # checkpoints/<env step>.pt (a hard link; frozen_replay --at)
   # Replay
   batch_size: 50
   batch_length: 50

@@ -6,6 +6,7 @@ A checkpoint is a dict of tensors, numbers, strings, lists and dicts only, so th
 from __future__ import annotations
 
 import io
+import os
 import pathlib
 from typing import Any
 
@@ -48,6 +49,21 @@ def save(path: pathlib.Path, state: dict[str, Any]) -> None:
     with io.BytesIO() as buffer:
         torch.save(state, buffer)
         atomic_write(path, buffer.getvalue(), phase="checkpoint_write")
+
+
+def keep(path: pathlib.Path, kept: pathlib.Path) -> None:
+    """Keep the file `path` also as `kept` (a hard link where the file system has them, else
+    a copy), atomically: `kept` is whole or as it was. A later save to `path` replaces that
+    file, not this one."""
+    kept.parent.mkdir(parents=True, exist_ok=True)
+    temporary = kept.with_name(kept.name + ".tmp")
+    temporary.unlink(missing_ok=True)
+    try:
+        os.link(path, temporary)
+    except OSError:
+        atomic_write(kept, path.read_bytes(), phase="checkpoint_write")
+        return
+    os.replace(temporary, kept)
 
 
 def load(path: pathlib.Path) -> dict[str, Any] | None:

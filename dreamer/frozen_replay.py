@@ -3,10 +3,13 @@ of its replay, frozen, and evaluate as it goes (issue #18).
 
     python -m dreamer.frozen_replay runs/x/dmc_cartpole_swingup/gru/s0 --out runs/frozen/s0 \
         --updates 1000 --every 250 [--eval_episodes 10] [--train actor value] [--value_target_every 100]
+        [--at 45000]
 
 The run folder's config.yaml, checkpoint.pt and replay/ are copied to --out (which must not
-exist yet); the trainer resumes the copy (the same networks, optimisers and RNG streams) and
-gives it `--updates` more updates on batches of that replay, collecting nothing. Before the
+exist yet); with `--at STEP`, the checkpoint the run kept at that env step
+(`checkpoints/STEP.pt`, train.py's `--keep_checkpoints true`) and the replay's episodes up to
+it. The trainer resumes the copy (the same networks, optimisers and RNG streams) and gives
+it `--updates` more updates on batches of that replay, collecting nothing. Before the
 first update and after every `--every`: the evaluation return (the run's evaluation rule, its
 evaluation env) and, on those evaluation episodes, the imagination probe's reading: the real
 `horizon`-step reward from each posterior state against the model's open-loop imagined reward
@@ -40,19 +43,39 @@ HEADER = ["| extra updates | " + OWN_HEADER[0][2:] + " value bias | model loss |
           "|---" * 10 + "|"]
 
 
-def copy_run(run: pathlib.Path, out: pathlib.Path) -> None:
-    """config.yaml, checkpoint.pt and replay/ of `run` into the new folder `out`."""
-    missing = [name for name in ("config.yaml", "checkpoint.pt", "replay")
-               if not (run / name).exists()]
+def copy_run(run: pathlib.Path, out: pathlib.Path, at: int | None = None,
+             action_repeat: int = 1) -> None:
+    """config.yaml, checkpoint.pt and replay/ of `run` into the new folder `out`; with `at`,
+    `checkpoints/<at>.pt` as checkpoint.pt and the episodes up to env step `at` (episode files
+    are `<index>-<agent steps>-<id>.npz`, `action_repeat` env steps per agent step)."""
+    source = run / "checkpoint.pt" if at is None else run / "checkpoints" / f"{at}.pt"
+    missing = [str(path.relative_to(run)) for path in (run / "config.yaml", source, run / "replay")
+               if not path.exists()]
     if missing:
-        raise FileNotFoundError(f"{run} has no {', '.join(missing)} (a finished run's "
-                                f"checkpoint and replay, or a frozen copy of them, are needed)")
+        kept = sorted(int(p.stem) for p in (run / "checkpoints").glob("*.pt")) if at else []
+        raise FileNotFoundError(f"{run} has no {', '.join(missing)} (a run's checkpoint and "
+                                f"replay, or a frozen copy of them, are needed"
+                                + (f"; kept checkpoints at steps: {kept or 'none'}" if at else "")
+                                + ")")
+    episodes, steps = sorted((run / "replay").glob("*.npz")), 0
+    if at is not None:
+        upto = []
+        for path in episodes:
+            if steps >= at:
+                break
+            upto.append(path)
+            steps += int(path.name.split("-")[1]) * action_repeat
+        if steps != at:
+            raise FileNotFoundError(f"{run}/replay: its episodes reach env step {steps}, not "
+                                    f"--at {at}")
+        episodes = upto
     if out.exists():
         raise FileExistsError(f"--out {out} exists; give a new folder")
-    out.mkdir(parents=True)
-    for name in ("config.yaml", "checkpoint.pt"):
-        shutil.copy2(run / name, out / name)
-    shutil.copytree(run / "replay", out / "replay")
+    (out / "replay").mkdir(parents=True)
+    shutil.copy2(run / "config.yaml", out / "config.yaml")
+    shutil.copy2(source, out / "checkpoint.pt")
+    for path in episodes:
+        shutil.copy2(path, out / "replay" / path.name)
 
 
 def evaluation_row(trainer: Trainer, episodes: int, updates: int,
@@ -73,14 +96,15 @@ def evaluation_row(trainer: Trainer, episodes: int, updates: int,
 
 def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: int,
                     eval_episodes: int, networks: Sequence[str] = NETWORKS,
-                    overrides: dict[str, Any] | None = None) -> str:
-    """Copy `run` to `out`, continue it `updates` updates on its frozen replay, stepping the
-    `networks` only, with the config `overrides`; the table."""
+                    overrides: dict[str, Any] | None = None, at: int | None = None) -> str:
+    """Copy `run` (at env step `at`: its kept checkpoint there) to `out`, continue it
+    `updates` updates on its frozen replay, stepping the `networks` only, with the config
+    `overrides`; the table."""
     config = configuration.Config(configuration.load_blocks()["defaults"])
     config.update(configuration.load(run / "config.yaml") if (run / "config.yaml").exists() else {})
     config.update(**(overrides or {}))
     configuration.validate(config)  # before anything is written
-    copy_run(run, out)
+    copy_run(run, out, at, config.action_repeat)
     config.update(video_every=0)
     trainer = Trainer(config, out)
     lines = [f"{run}, continued on its frozen replay ({trainer.replay.total_steps} agent steps, "
@@ -113,6 +137,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--eval_episodes", type=int, default=10, help="episodes per evaluation")
     parser.add_argument("--train", nargs="+", choices=NETWORKS, default=list(NETWORKS),
                         help="the networks that step (default: all)")
+    parser.add_argument("--at", type=int, default=None,
+                        help="start from the checkpoint the run kept at this env step "
+                             "(default: its latest)")
     args, rest = parser.parse_known_args(argv)
     try:
         overrides = configuration.parse_overrides(rest, configuration.load_blocks()["defaults"])
@@ -123,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--{name} {getattr(args, name)}: must be at least 1")
     try:
         print(continue_frozen(args.run, args.out, args.updates, args.every, args.eval_episodes,
-                              args.train, overrides))
+                              args.train, overrides, args.at))
     except (FileNotFoundError, FileExistsError, configuration.ConfigError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

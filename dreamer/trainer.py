@@ -256,12 +256,16 @@ class Trainer(LoggedRun):
         self.logger.flush()
 
     def save(self) -> None:
-        """Checkpoint networks, optimisers, counters and RNGs (atomically)."""
+        """Checkpoint networks, optimisers, counters and RNGs (atomically); with
+        `keep_checkpoints`, each also stays as `checkpoints/<env step>.pt`."""
         counters = {**self.counters, "last_checkpoint": self.step}
         state = {"agent": self.agent.training_state(), "counters": counters,
                  "rngs": checkpoint.capture_rngs(self.rng, self.envs()), "step": self.step}
         checkpoint.save(self.logdir / "checkpoint.pt", state)
         self.counters["last_checkpoint"] = self.step  # only once it is on disk
+        if self.config.keep_checkpoints:
+            checkpoint.keep(self.logdir / "checkpoint.pt",
+                            self.logdir / "checkpoints" / f"{self.step}.pt")
 
     # -- policies -------------------------------------------------------------------------
     def random_policy(self, image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:

@@ -2,9 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from dreamer.checkpoint import capture_rngs, restore_rngs
-
-from dreamer.checkpoint import WriteError, atomic_write
+from dreamer.checkpoint import WriteError, atomic_write, capture_rngs, keep, restore_rngs
 
 
 def test_atomic_write_replaces_the_whole_file(tmp_path):
@@ -21,6 +19,16 @@ def test_a_failed_write_names_the_path_and_keeps_the_old_file(tmp_path):
     with pytest.raises(WriteError, match="could not write .*checkpoint.pt"):
         atomic_write(path, b"new")
     assert path.read_bytes() == b"old"
+
+
+def test_a_kept_file_outlives_the_next_save(tmp_path):
+    latest, kept = tmp_path / "checkpoint.pt", tmp_path / "checkpoints" / "200.pt"
+    atomic_write(latest, b"at 200")
+    keep(latest, kept)
+    atomic_write(latest, b"at 400")  # the next save: a new file renamed over the latest
+    assert kept.read_bytes() == b"at 200" and latest.read_bytes() == b"at 400"
+    keep(latest, kept)  # keeping again at the same step replaces it whole
+    assert kept.read_bytes() == b"at 400" and sorted(kept.parent.iterdir()) == [kept]
 
 
 @pytest.mark.cuda

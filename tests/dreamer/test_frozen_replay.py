@@ -10,7 +10,8 @@ from dreamer.trainer import Trainer
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("frozen") / "run"
-    Trainer(compose(["defaults", "debug"], "gru", {"steps": 200}), run).run()
+    Trainer(compose(["defaults", "debug"], "gru", {"steps": 400, "keep_checkpoints": True}),
+            run).run()
     return run
 
 
@@ -70,3 +71,16 @@ def test_config_keys_apply_to_the_copy(finished_run, tmp_path):
     assert "value_target_every=5" in (out / "results.md").read_text()
     assert load(out / "config.yaml")["value_target_every"] == 5
     assert load(finished_run / "config.yaml")["value_target_every"] == 0  # the run's own
+
+
+def test_at_starts_from_a_kept_checkpoint_and_the_replay_up_to_it(finished_run, tmp_path, capsys):
+    assert sorted(p.name for p in (finished_run / "checkpoints").iterdir()) == ["200.pt", "400.pt"]
+    out = tmp_path / "out"
+    assert main([str(finished_run), "--out", str(out), "--updates", "1", "--every", "1",
+                 "--eval_episodes", "1", "--at", "200"]) == 0
+    assert "from env step 200" in (out / "results.md").read_text()
+    replay = sorted(p.name for p in (finished_run / "replay").iterdir())
+    assert sorted(p.name for p in (out / "replay").iterdir()) == replay[:1]  # 200 env steps
+    assert main([str(finished_run), "--out", str(tmp_path / "new"), "--at", "300"]) == 2
+    assert "kept checkpoints at steps: [200, 400]" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
