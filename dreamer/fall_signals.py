@@ -100,8 +100,9 @@ def _cell(rho: float, p: float, n: int) -> str:
 
 
 def table(root: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
-    """The Markdown tables for every run under `root`: per run and key *now* and *next*,
-    then *after a peak* pooled over the runs."""
+    """The Markdown tables for every run under `root` (runs without an evaluation yet are
+    named and left out): per run and key *now* and *next*, then *after a peak* pooled over
+    the runs."""
     runs = sorted(path.parent for path in root.rglob("metrics.jsonl"))
     if not runs:
         raise FileNotFoundError(f"no metrics.jsonl under {root}")
@@ -109,8 +110,13 @@ def table(root: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
              "pairs)", "", "| run | evals | key | now: level vs key | next: key vs next level |",
              "|---|---|---|---|---|"]
     pooled: dict[str, tuple[list[float], ...]] = {key: ([], [], []) for key in keys}
+    left_out = []
     for run in runs:
-        level, series = run_series(run, keys)
+        try:
+            level, series = run_series(run, keys)
+        except FileNotFoundError:  # a run that has not evaluated yet
+            left_out.append(str(run.relative_to(root)))
+            continue
         for key in keys:
             values = series[key]
             if not np.isfinite(values).any():
@@ -124,6 +130,10 @@ def table(root: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
             pooled[key][0].extend(within)
             pooled[key][1].extend(level[1:][peak])
             pooled[key][2].extend(level[:-1][peak])
+    if len(left_out) == len(runs):
+        raise FileNotFoundError(f"no evaluation rows in any metrics.jsonl under {root}")
+    if left_out:
+        lines += ["", f"Left out, no evaluation yet: {', '.join(left_out)}"]
     lines += ["", f"After a peak (level >= {PEAK}), pooled over the runs: does the key tell "
               "the next level? (given the level now: what the key adds to the peak's own height, since "
               "a new best is followed by less more often than a 0.9 is)", "",

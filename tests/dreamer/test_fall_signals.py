@@ -45,12 +45,18 @@ def test_table_shows_a_bias_that_goes_with_falls(tmp_path):
     bias = [-r / 10 for r in returns]  # over-rates the policy when it has fallen
     _run(tmp_path / "task" / "gru" / "s0", returns, bias)
     _run(tmp_path / "task" / "gru" / "s1", returns[::-1], bias[::-1])
+    (tmp_path / "task" / "ode" / "s0").mkdir(parents=True)  # started, not evaluated yet
+    (tmp_path / "task" / "ode" / "s0" / "metrics.jsonl").write_text('{"step": 100}\n')
     text = fall_signals.table(tmp_path, ["eval_value_mc_bias"])
+    assert "Left out, no evaluation yet: task/ode/s0" in text
     rows = [line for line in text.splitlines() if line.startswith("| task/gru/s0")]
     assert len(rows) == 1 and "| 12 | `eval_value_mc_bias` | -" in rows[0]
     assert "After a peak" in text and text.splitlines()[-1].startswith("| `eval_value_mc_bias` |")
 
 
-def test_a_root_without_metrics_exits_2(tmp_path, capsys):
+def test_a_root_without_evaluations_exits_2(tmp_path, capsys):
     assert fall_signals.main([str(tmp_path)]) == 2
     assert "no metrics.jsonl" in capsys.readouterr().err
+    (tmp_path / "metrics.jsonl").write_text('{"step": 100}\n')
+    assert fall_signals.main([str(tmp_path)]) == 2
+    assert "no evaluation rows in any metrics.jsonl" in capsys.readouterr().err
