@@ -37,6 +37,7 @@ from dreamer import config as configuration
 from dreamer.agent import NETWORKS
 from dreamer.checkpoint import atomic_write
 from dreamer.imagination_probe import OWN_HEADER, own_row, probe_all
+from dreamer.replay import file_length
 from dreamer.trainer import Trainer, run_episode
 
 HEADER = ["| extra updates | " + OWN_HEADER[0][2:] + " value bias | model loss | reward loss |",
@@ -46,8 +47,8 @@ HEADER = ["| extra updates | " + OWN_HEADER[0][2:] + " value bias | model loss |
 def copy_run(run: pathlib.Path, out: pathlib.Path, at: int | None = None,
              action_repeat: int = 1) -> None:
     """config.yaml, checkpoint.pt and replay/ of `run` into the new folder `out`; with `at`,
-    `checkpoints/<at>.pt` as checkpoint.pt and the episodes up to env step `at` (episode files
-    are `<index>-<agent steps>-<id>.npz`, `action_repeat` env steps per agent step)."""
+    `checkpoints/<at>.pt` as checkpoint.pt and the episodes up to env step `at`
+    (`action_repeat` env steps per agent step)."""
     source = run / "checkpoint.pt" if at is None else run / "checkpoints" / f"{at}.pt"
     missing = [str(path.relative_to(run)) for path in (run / "config.yaml", source, run / "replay")
                if not path.exists()]
@@ -64,7 +65,7 @@ def copy_run(run: pathlib.Path, out: pathlib.Path, at: int | None = None,
             if steps >= at:
                 break
             upto.append(path)
-            steps += int(path.name.split("-")[1]) * action_repeat
+            steps += file_length(path) * action_repeat
         if steps != at:
             raise FileNotFoundError(f"{run}/replay: its episodes reach env step {steps}, not "
                                     f"--at {at}")

@@ -32,6 +32,11 @@ def save_episode(directory: pathlib.Path, index: int, episode: dict[str, np.ndar
     return path
 
 
+def file_length(path: pathlib.Path) -> int:
+    """Agent steps of the episode file `path`, read from its name (see `save_episode`)."""
+    return int(path.name.split("-")[1])
+
+
 def load_episode(path: pathlib.Path) -> dict[str, np.ndarray] | None:
     """An episode from disk, or None (with a warning) if the file is truncated or corrupt."""
     try:
