@@ -18,7 +18,14 @@ a new best, 0.25 in a fall to a quarter). For each run folder under the root (ea
   scales differ (a return-unit bias on walker is not one on cartpole), so each run's values
   enter as their rank within the run's peaks, from 0 (lowest) to 1. A key tied to the
   level now also looks like a warning here (a new best is followed by less, more often than
-  a level of 0.9 is), so the partial rho given the level now is beside it.
+  a level of 0.9 is), so the partial rho given the level now is beside it, and the partial
+  rho given the level at the evaluation before (a peak reached by a sudden jump may be
+  the evaluation's luck, and fall back for that reason alone).
+`eval_value_mc_bias` is the value net's mean on the evaluation episodes less their
+discounted return (`eval_value_mc_return`); `eval_value` (derived: their sum) is the value
+net's mean alone. The three side by side tell a signal in the value net from one in the
+evaluation's own return (a lucky evaluation has a high return, so a low bias, and is
+followed by a lower one).
 Each rho has a two-sided permutation p-value (fixed seed); n is the number of pairs. With
 about 20 evaluations per run, |rho| below about 0.45 is within chance at p = 0.05.
 """
@@ -35,9 +42,12 @@ import numpy as np
 from dreamer.eval_summary import rows_per_eval
 from dreamer.logger import read_metrics
 
-DEFAULT_KEYS = ("eval_value_mc_bias", "value_mc_bias", "actor_grad_norm", "action_bound_frac",
-                "actor_std")
+DEFAULT_KEYS = ("eval_value_mc_bias", "eval_value_mc_return", "eval_value", "value_mc_bias",
+                "actor_grad_norm", "action_bound_frac", "actor_std")
+# keys computed from logged ones: name -> the logged keys it sums
+DERIVED = {"eval_value": ("eval_value_mc_bias", "eval_value_mc_return")}
 PEAK = 0.9  # the level from which an evaluation counts as at a peak
+FALL = 0.8  # a peak followed by a level below this is followed by a fall
 
 
 def ranks(values: np.ndarray) -> np.ndarray:
@@ -80,6 +90,24 @@ def spearman(x: np.ndarray, y: np.ndarray, given: np.ndarray | None = None,
     return rho, float(p), n
 
 
+def rank_gap(within: np.ndarray, fell: np.ndarray, permutations: int = 5000,
+             seed: int = 0) -> tuple[float, float, float, int, int]:
+    """(mean of `within` where `fell`, mean elsewhere, two-sided permutation p of their
+    difference, falls, n), over the finite entries of `within` (shape (n,), with the bool
+    `fell`). NaN means and p where either group is empty."""
+    keep = np.isfinite(within)
+    within, fell = within[keep], fell[keep].astype(bool)
+    falls, n = int(fell.sum()), len(within)
+    if falls == 0 or falls == n:
+        return math.nan, math.nan, math.nan, falls, n
+    gap = within[fell].mean() - within[~fell].mean()
+    rng = np.random.default_rng(seed)
+    shuffled = rng.permuted(np.tile(fell, (permutations, 1)), axis=1)
+    gaps = (shuffled @ within) / falls - (~shuffled @ within) / (n - falls)
+    p = (1 + np.sum(np.abs(gaps) >= abs(gap) - 1e-12)) / (permutations + 1)
+    return float(within[fell].mean()), float(within[~fell].mean()), float(p), falls, n
+
+
 def levels(returns: np.ndarray) -> np.ndarray:
     """Each eval return over the best so far (shape (n,)); 1.0 where the best is <= 0."""
     best = np.maximum.accumulate(returns)
@@ -88,11 +116,13 @@ def levels(returns: np.ndarray) -> np.ndarray:
 
 def run_series(run: pathlib.Path, keys: Sequence[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(levels, {key: value per evaluation}) of the run folder `run`, in step order."""
-    table = rows_per_eval(read_metrics(run / "metrics.jsonl"), keys)
+    logged = [part for key in keys for part in DERIVED.get(key, (key,))]
+    table = rows_per_eval(read_metrics(run / "metrics.jsonl"), logged)
     if not table:
         raise FileNotFoundError(f"no evaluation rows in {run / 'metrics.jsonl'}")
     level = levels(np.array([line["eval_return"] for line in table], float))
-    return level, {key: np.array([line[key] for line in table], float) for key in keys}
+    return level, {key: sum(np.array([line[part] for line in table], float)
+                            for part in DERIVED.get(key, (key,))) for key in keys}
 
 
 def _cell(rho: float, p: float, n: int) -> str:
@@ -109,7 +139,7 @@ def table(root: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
     lines = [f"{root}: level = eval return / best so far; Spearman's rho (permutation p, "
              "pairs)", "", "| run | evals | key | now: level vs key | next: key vs next level |",
              "|---|---|---|---|---|"]
-    pooled: dict[str, tuple[list[float], ...]] = {key: ([], [], []) for key in keys}
+    pooled: dict[str, tuple[list[float], ...]] = {key: ([], [], [], []) for key in keys}
     left_out = []
     for run in runs:
         try:
@@ -127,9 +157,10 @@ def table(root: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
                          f"{_cell(*now)} | {_cell(*nxt)} |")
             peak = (level[:-1] >= PEAK) & np.isfinite(values[:-1])
             within = ranks(values[:-1][peak]) / max(peak.sum() - 1, 1)  # runs' scales differ
-            pooled[key][0].extend(within)
-            pooled[key][1].extend(level[1:][peak])
-            pooled[key][2].extend(level[:-1][peak])
+            before = np.concatenate([[np.nan], level[:-2]])  # none before the first
+            for column, entries in zip(pooled[key], (within, level[1:][peak], level[:-1][peak],
+                                                    before[peak])):
+                column.extend(entries)
     if len(left_out) == len(runs):
         raise FileNotFoundError(f"no evaluation rows in any metrics.jsonl under {root}")
     if left_out:
@@ -137,11 +168,22 @@ def table(root: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
     lines += ["", f"After a peak (level >= {PEAK}), pooled over the runs: does the key tell "
               "the next level? (given the level now: what the key adds to the peak's own height, since "
               "a new best is followed by less more often than a 0.9 is)", "",
-              "| key | key vs next level | given the level now |", "|---|---|---|"]
-    for key, (values, following, now) in pooled.items():
-        values, following, now = np.array(values), np.array(following), np.array(now)
+              "| key | key vs next level | given the level now | given the level before |",
+              "|---|---|---|---|"]
+    for key, columns in pooled.items():
+        values, following, now, before = map(np.array, columns)
         lines.append(f"| `{key}` | {_cell(*spearman(values, following))} | "
-                     f"{_cell(*spearman(values, following, given=now))} |")
+                     f"{_cell(*spearman(values, following, given=now))} | "
+                     f"{_cell(*spearman(values, following, given=before))} |")
+    lines += ["", f"Peaks followed by a fall (next level < {FALL}) against the other peaks: "
+              "the key's mean within-run rank (0 = the run's lowest at its peaks, 1 = its "
+              "highest) before them", "",
+              "| key | before a fall | before the others | p | falls / peaks |", "|---|---|---|---|---|"]
+    for key, (values, following, _, _) in pooled.items():
+        fell_mean, other_mean, p, falls, n = rank_gap(np.array(values), np.array(following) < FALL)
+        cells = ("–", "–", "–") if math.isnan(p) else (f"{fell_mean:.2f}", f"{other_mean:.2f}",
+                                                      f"{p:.3f}")
+        lines.append(f"| `{key}` | " + " | ".join(cells) + f" | {falls} / {n} |")
     return "\n".join(lines)
 
 
@@ -149,8 +191,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("root", type=pathlib.Path, help="a sweep root or a run folder")
     parser.add_argument("--keys", nargs="+", default=list(DEFAULT_KEYS),
-                        help="metrics to correlate with the level (default: value bias, "
-                             "actor gradient, bound share, actor std)")
+                        help="metrics to correlate with the level (default: value bias, its "
+                             "parts, actor gradient, bound share, actor std); derived: "
+                             + ", ".join(DERIVED))
     args = parser.parse_args(argv)
     try:
         print(table(args.root, args.keys))

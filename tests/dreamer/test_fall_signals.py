@@ -60,3 +60,31 @@ def test_a_root_without_evaluations_exits_2(tmp_path, capsys):
     (tmp_path / "metrics.jsonl").write_text('{"step": 100}\n')
     assert fall_signals.main([str(tmp_path)]) == 2
     assert "no evaluation rows in any metrics.jsonl" in capsys.readouterr().err
+
+
+def test_rank_gap_separates_the_falls_and_not_noise():
+    within = np.linspace(0, 1, 20)
+    fell = np.zeros(20, bool)
+    fell[:4] = True  # the four lowest ranks come before the falls
+    fall_mean, other_mean, p, falls, n = fall_signals.rank_gap(within, fell)
+    assert fall_mean < 0.2 < 0.5 < other_mean and p < 0.01 and (falls, n) == (4, 20)
+    spread = np.isin(np.arange(20), [1, 7, 12, 18])  # falls after low and high ranks alike
+    assert fall_signals.rank_gap(within, spread)[2] > 0.5
+    assert math.isnan(fall_signals.rank_gap(within, np.zeros(20, bool))[2])  # no fall
+
+
+def test_derived_value_is_bias_plus_return_and_the_table_has_its_rows(tmp_path):
+    returns = [10, 50, 100, 95, 20, 90, 120, 118, 30, 110, 130, 125]
+    rows = [{"step": 1000 * (i + 1), "eval_return": r, "eval_value_mc_bias": -r / 10 + i % 3,
+             "eval_value_mc_return": r / 2} for i, r in enumerate(returns)]
+    run = tmp_path / "task" / "gru" / "s0"
+    run.mkdir(parents=True)
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    _, series = fall_signals.run_series(run, ["eval_value", "eval_value_mc_bias"])
+    expected = [r["eval_value_mc_bias"] + r["eval_value_mc_return"] for r in rows]
+    assert np.allclose(series["eval_value"], expected)
+    text = fall_signals.table(tmp_path, ["eval_value_mc_bias", "eval_value"])
+    assert "given the level before" in text and "| falls / peaks |" in text
+    fall_rows = [line for line in text.splitlines() if line.startswith("| `eval_value` |")]
+    assert len(fall_rows) == 2  # one in the pooled table, one in the falls table
+    assert fall_rows[1].endswith("| 2 / 9 |")  # 9 peaks before the last evaluation, 2 falls
