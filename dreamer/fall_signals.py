@@ -25,7 +25,10 @@ a new best, 0.25 in a fall to a quarter). For each run folder under the root (ea
 discounted return (`eval_value_mc_return`); `eval_value` (derived: their sum) is the value
 net's mean alone. The three side by side tell a signal in the value net from one in the
 evaluation's own return (a lucky evaluation has a high return, so a low bias, and is
-followed by a lower one).
+followed by a lower one). `eval_reward_mc_bias` and `eval_imag_mc_bias` (the world model's
+price of the evaluation's states and of the actor's next steps from them, against what they
+earned; `Trainer.value_against_returns`) tell a gap the world model makes from one the
+value net adds; runs that predate a key are left out of its rows.
 Each rho has a two-sided permutation p-value (fixed seed); n is the number of pairs. With
 about 20 evaluations per run, |rho| below about 0.45 is within chance at p = 0.05.
 """
@@ -42,8 +45,9 @@ import numpy as np
 from dreamer.eval_summary import rows_per_eval
 from dreamer.logger import read_metrics
 
-DEFAULT_KEYS = ("eval_value_mc_bias", "eval_value_mc_return", "eval_value", "value_mc_bias",
-                "actor_grad_norm", "action_bound_frac", "actor_std")
+DEFAULT_KEYS = ("eval_value_mc_bias", "eval_value_mc_return", "eval_value", "eval_reward_mc_bias",
+                "eval_imag_mc_bias", "value_mc_bias", "actor_grad_norm", "action_bound_frac",
+                "actor_std")
 # keys computed from logged ones: name -> the logged keys it sums
 DERIVED = {"eval_value": ("eval_value_mc_bias", "eval_value_mc_return")}
 PEAK = 0.9  # the level from which an evaluation counts as at a peak
@@ -165,6 +169,10 @@ def table(root: pathlib.Path, keys: Sequence[str] = DEFAULT_KEYS) -> str:
         raise FileNotFoundError(f"no evaluation rows in any metrics.jsonl under {root}")
     if left_out:
         lines += ["", f"Left out, no evaluation yet: {', '.join(left_out)}"]
+    unlogged = [key for key, columns in pooled.items() if not columns[0]]
+    if unlogged:
+        lines += ["", f"Logged by no run at its peaks: {', '.join(unlogged)}"]
+    pooled = {key: columns for key, columns in pooled.items() if columns[0]}
     lines += ["", f"After a peak (level >= {PEAK}), pooled over the runs: does the key tell "
               "the next level? (given the level now: what the key adds to the peak's own height, since "
               "a new best is followed by less more often than a 0.9 is)", "",

@@ -19,6 +19,7 @@ import torch
 from dreamer import checkpoint
 from dreamer import config as configuration
 from dreamer.agent import Dreamer, fast_bf16, resolve_device
+from dreamer.behavior import imagine_ahead
 from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
 from dreamer.logger import LoggedRun
@@ -203,7 +204,14 @@ class Trainer(LoggedRun):
         episode part of the gap is the noise's cost; `evaluate` logs the mean of the same
         over its episodes (`eval_value_mc_*`), which have no noise. States whose remaining
         horizon leaves more than 5% of the return's weight unseen (gamma^(L - t) > 0.05) and
-        the first `context` (the filter's warm-up) are left out."""
+        the first `context` (the filter's warm-up) are left out.
+
+        The same states tell where a gap comes from: `reward_mc_bias` is the reward head on
+        them less the reward each came with (the model's price of what was seen), and
+        `imag_mc_bias` the discounted reward the model imagines over the next `horizon`
+        steps from each under the actor less what the episode got over those steps (the
+        price of what the policy does next, open loop). The actor's draws are taken on a
+        forked RNG: the run's random stream is the same with or without this diagnostic."""
         config = self.config
         episode = self.replay.episodes[-1] if episode is None else episode
         # states 1..L with the rewards they came with: a state's own reward counts in its
@@ -211,18 +219,30 @@ class Trainer(LoggedRun):
         reward = episode["reward"][1:]
         gamma, length = float(config.gamma), len(reward)
         last = length - int(np.ceil(np.log(0.05) / np.log(gamma))) if gamma < 1 else length
+        last = min(last, length - self.agent.behavior.horizon)  # room for the imagined steps
         if last <= context:
             return {}
         batch = {k: torch.from_numpy(v[None]).to(self.device) for k, v in episode.items()}
         model = self.agent.world_model
+        behavior = self.agent.behavior
         with self.agent.autocast():
             post, _ = model.rssm.observe(model.encoder(preprocess(batch["image"])),
                                          batch["action"])
-            value = self.agent.behavior.value(model.rssm.feat(post)).float()[0, 1:]
-        value = value[context:last].cpu().numpy()
+            feat = model.rssm.feat(post)[0, 1:][context:last]
+            value = behavior.value(feat).float().cpu().numpy()
+            priced = model.reward(feat).float().cpu().numpy()
+            start = post.map(lambda x: x[0, 1:][context:last])
+            with torch.random.fork_rng(devices=[]):
+                imagined = imagine_ahead(model.rssm, behavior.actor, start, behavior.horizon)[0]
+            imagined_reward = model.reward(model.rssm.feat(imagined)).float().cpu().numpy()
+        steps = imagined_reward.shape[0]  # [H, N]: the rewards of steps t + 1 .. t + H
+        weights = gamma ** np.arange(steps)
+        real = np.stack([reward[context + 1 + k:last + 1 + k] for k in range(steps)])
         returns = return_to_go(reward, gamma)[context:last]
         return {"value_mc_bias": float(np.mean(value - returns)),
-                "value_mc_return": float(np.mean(returns))}
+                "value_mc_return": float(np.mean(returns)),
+                "reward_mc_bias": float(np.mean(priced - reward[context:last])),
+                "imag_mc_bias": float(np.mean(weights @ (imagined_reward - real)))}
 
     def sample_batch(self) -> dict[str, torch.Tensor]:
         config = self.config

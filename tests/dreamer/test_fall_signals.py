@@ -88,3 +88,10 @@ def test_derived_value_is_bias_plus_return_and_the_table_has_its_rows(tmp_path):
     fall_rows = [line for line in text.splitlines() if line.startswith("| `eval_value` |")]
     assert len(fall_rows) == 2  # one in the pooled table, one in the falls table
     assert fall_rows[1].endswith("| 2 / 9 |")  # 9 peaks before the last evaluation, 2 falls
+
+
+def test_a_key_no_run_logs_is_named_not_tabled(tmp_path):
+    _run(tmp_path / "task" / "gru" / "s0", [10, 50, 100, 40, 20, 90], [1, 2, 3, 4, 5, 6])
+    text = fall_signals.table(tmp_path, ["eval_value_mc_bias", "eval_imag_mc_bias"])
+    assert "Logged by no run at its peaks: eval_imag_mc_bias" in text
+    assert "| `eval_imag_mc_bias` |" not in text

@@ -42,6 +42,25 @@ def test_value_against_returns_uses_the_newest_episode(tmp_path):
     assert rows  # logged at the training phases
 
 
+def test_reward_and_imagined_biases_line_up_with_the_episode(tmp_path, monkeypatch):
+    """With a reward head that predicts a constant c, reward_mc_bias is c less the mean
+    reward of the states seen, and imag_mc_bias the mean over the same states of the
+    discounted (c - reward) over the next `horizon` steps: one step off either way fails."""
+    trainer = Trainer(config_for(steps=200, gamma=0.9, horizon=4), tmp_path / "run")
+    trainer.run()
+    c = 0.3
+    model = trainer.agent.world_model
+    monkeypatch.setattr(model.reward, "forward", lambda feat: torch.full(feat.shape[:-1], c))
+    metrics = trainer.value_against_returns()
+    reward = trainer.replay.episodes[-1]["reward"][1:].astype(np.float64)
+    last = len(reward) - 29
+    assert metrics["reward_mc_bias"] == pytest.approx(c - reward[5:last].mean())
+    ahead = [sum(0.9 ** k * (c - reward[t + 1 + k]) for k in range(4)) for t in range(5, last)]
+    assert metrics["imag_mc_bias"] == pytest.approx(np.mean(ahead))
+    shifted = [sum(0.9 ** k * (c - reward[t + k]) for k in range(4)) for t in range(5, last)]
+    assert abs(np.mean(shifted) - np.mean(ahead)) > 1e-6  # the test can tell the offset
+
+
 def test_evaluation_logs_the_value_bias_on_its_own_episode_and_keeps_the_rng(tmp_path, monkeypatch):
     """evaluate() logs eval_value_mc_*, the mean over its (noise-free) episodes of what
     value_against_returns gives for each, without drawing from the run's stream."""
