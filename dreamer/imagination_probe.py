@@ -43,7 +43,6 @@ from dreamer.replay import load_episode
 from dreamer.report import print_each
 from dreamer.trainer import actor_policy, run_episode
 from envs import make_env
-from dreamer.world_model import preprocess
 from models.rssm import RSSM, State, stack_states
 
 REWARD_BINS = (0.0, 0.25, 0.5, 1.0)  # lower edges of the real-reward bins per agent step
@@ -122,9 +121,8 @@ def probe_episode(agent: Dreamer, episode: dict[str, np.ndarray], horizon: int
         raise ValueError(f"an episode of {len(episode['reward']) - 1} steps is shorter than "
                          f"the horizon {horizon}")
     model = agent.world_model
-    image = torch.as_tensor(episode["image"])[None]
     action = torch.as_tensor(episode["action"], dtype=torch.float32)[None]
-    post, _ = model.rssm.observe(model.encoder(preprocess(image)), action)
+    post = model.observe_episode(episode)
     predicted = model.reward(RSSM.feat(post)[0]).float()
     starts = len(episode["reward"]) - horizon  # s_0 .. s_{L - H}
     state = post.map(lambda x: x[0, :starts])

@@ -30,7 +30,7 @@ from dreamer.checkpoint import atomic_write
 from dreamer.imagination_probe import calibration_rows, load_config
 from dreamer.replay import load_episode
 from dreamer.wmstudy import train_world_model
-from dreamer.world_model import WorldModel, preprocess
+from dreamer.world_model import WorldModel
 
 SIZE_KEYS = ("cnn_depth", "deter", "stoch", "hidden", "units", "ode_hidden")
 SIZES = {"cpu": "cpu", "v1": "defaults"}  # a size's name -> the configs.yaml block it takes them from
@@ -54,8 +54,7 @@ def posterior_rewards(model: WorldModel, episodes: list[dict]) -> tuple[np.ndarr
     its first frame; a state's own reward (reward[t] came with frame t), the first left out."""
     real, predicted = [], []
     for episode in episodes:
-        batch = {k: torch.from_numpy(v[None]) for k, v in episode.items()}
-        post, _ = model.rssm.observe(model.encoder(preprocess(batch["image"])), batch["action"])
+        post = model.observe_episode(episode)
         predicted.append(model.reward(model.rssm.feat(post)).float()[0, 1:].numpy())
         real.append(episode["reward"][1:].astype(np.float64))
     return np.concatenate(real), np.concatenate(predicted)

@@ -24,7 +24,6 @@ from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
 from dreamer.logger import LoggedRun
 from dreamer.replay import Replay
-from dreamer.world_model import preprocess
 from envs import make_env
 
 Policy = Callable[[np.ndarray, Any], tuple[np.ndarray, Any]]
@@ -222,12 +221,10 @@ class Trainer(LoggedRun):
         last = min(last, length - self.agent.behavior.horizon)  # room for the imagined steps
         if last <= context:
             return {}
-        batch = {k: torch.from_numpy(v[None]).to(self.device) for k, v in episode.items()}
         model = self.agent.world_model
         behavior = self.agent.behavior
         with self.agent.autocast():
-            post, _ = model.rssm.observe(model.encoder(preprocess(batch["image"])),
-                                         batch["action"])
+            post = model.observe_episode(episode)
             feat = model.rssm.feat(post)[0, 1:][context:last]
             value = behavior.value(feat).float().cpu().numpy()
             priced = model.reward(feat).float().cpu().numpy()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -85,6 +86,16 @@ class WorldModel(nn.Module):
         metrics = {"model_loss": loss, "image_loss": image_nll, "reward_loss": reward_nll,
                    "kl": kl, "prior_ent": entropy(prior), "post_ent": entropy(post)}
         return loss, post, {k: v.detach() for k, v in metrics.items()}
+
+    def observe_episode(self, episode: dict[str, np.ndarray]) -> State:
+        """The posterior states [1, L + 1, ...] of one whole episode (image uint8
+        [L + 1, 3, 64, 64], action [L + 1, A]), filtered from its first frame on the
+        model's device; under the caller's grad mode and autocast."""
+        device = next(self.parameters()).device
+        image = torch.as_tensor(episode["image"], device=device)[None]
+        action = torch.as_tensor(episode["action"], dtype=torch.float32, device=device)[None]
+        post, _ = self.rssm.observe(self.encoder(preprocess(image)), action)
+        return post
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], context: int = 5

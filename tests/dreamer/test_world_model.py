@@ -2,7 +2,7 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from dreamer.world_model import SquaredError, preprocess
+from dreamer.world_model import SquaredError, WorldModel, preprocess
 
 
 def test_preprocess_values_and_channels_last_layout():
@@ -49,3 +49,20 @@ def test_squared_error_allows_a_second_backward(dtype):
     second, = torch.autograd.grad(loss, pred)
     torch.testing.assert_close(first, second, rtol=0, atol=0)
     torch.testing.assert_close(first.float(), 2 * (pred.float() - target), rtol=1e-2, atol=1e-2)
+
+
+def test_observe_episode_is_the_filter_on_the_episode_as_a_batch_of_one(make_config, batch_for):
+    config = make_config()
+    torch.manual_seed(0)
+    model = WorldModel(config, action_dim=2)
+    batch = batch_for(config, action_dim=2)
+    episode = {"image": batch["image"][0].numpy(),
+               "action": batch["action"][0].double().numpy(),  # any float dtype is taken
+               "reward": batch["reward"][0].numpy()}
+    torch.manual_seed(1)
+    post = model.observe_episode(episode)
+    torch.manual_seed(1)
+    expected, _ = model.rssm.observe(model.encoder(preprocess(batch["image"][:1])),
+                                     batch["action"][:1])
+    assert post.mean.shape[:2] == (1, config.batch_length)
+    torch.testing.assert_close(model.rssm.feat(post), model.rssm.feat(expected))
