@@ -19,7 +19,9 @@ recovers only in the online run, the new episodes do. `--train` names the networ
 others stay as the checkpoint has them): `--train actor value` asks whether the behaviour
 recovers on a fixed world model. Other flags set config keys as in train.py (those that keep
 the networks' shapes: a learning rate, `value_target_every`, ...); the copy's config.yaml
-records them. Writes results.md to --out after each row.
+records them. Writes results.md to --out after each row, and at the end the copy's
+checkpoint.pt holds its networks after the last update: a copy is itself a run folder, so a
+second `frozen_replay` (with other networks stepping or other keys) continues where it ended.
 """
 from __future__ import annotations
 
@@ -106,7 +108,7 @@ def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: i
     config.update(**(overrides or {}))
     configuration.validate(config)  # before anything is written
     copy_run(run, out, at, config.action_repeat)
-    config.update(video_every=0)
+    config.update(video_every=0, keep_checkpoints=False)  # checkpoint.pt: the copy's last state
     trainer = Trainer(config, out)
     lines = [f"{run}, continued on its frozen replay ({trainer.replay.total_steps} agent steps, "
              f"{len(trainer.replay.episodes)} episodes) from env step {trainer.step}, "
@@ -125,6 +127,7 @@ def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: i
         if done < updates:
             metrics = trainer.agent.update(trainer.sample_batch(), tuple(networks))
             losses.append((float(metrics["model_loss"]), float(metrics["reward_loss"])))
+    trainer.save()
     trainer.logger.close()
     return "\n".join(lines)
 

@@ -1,6 +1,9 @@
 """Continuing a run on its frozen replay: a copy, no new data, rows every --every updates."""
 import pytest
 
+import torch
+
+from dreamer import checkpoint
 from dreamer.agent import NETWORKS, Dreamer
 from dreamer.config import compose, load
 from dreamer.frozen_replay import main
@@ -84,3 +87,20 @@ def test_at_starts_from_a_kept_checkpoint_and_the_replay_up_to_it(finished_run, 
     assert main([str(finished_run), "--out", str(tmp_path / "new"), "--at", "300"]) == 2
     assert "kept checkpoints at steps: [200, 400]" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
+
+
+def test_a_copy_ends_with_its_last_networks_and_can_be_continued(finished_run, tmp_path):
+    """checkpoint.pt of a copy: its networks after the last update (the actor moved, the
+    model held fixed); a copy of the copy starts from them."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main([str(finished_run), "--out", str(first), "--updates", "2", "--every", "2",
+                 "--eval_episodes", "1", "--train", "actor"]) == 0
+    before = checkpoint.load(finished_run / "checkpoint.pt")["agent"]["networks"]
+    after = checkpoint.load(first / "checkpoint.pt")["agent"]["networks"]
+    changed = {k.split(".")[0] + "." + k.split(".")[1] for k in before
+               if not torch.equal(before[k], after[k])}
+    assert changed == {"behavior.actor"}
+    assert main([str(first), "--out", str(second), "--updates", "1", "--every", "1",
+                 "--eval_episodes", "1"]) == 0
+    assert not (second / "checkpoints").exists()
+    assert f"{first}, continued" in (second / "results.md").read_text()
