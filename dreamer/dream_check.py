@@ -1,13 +1,14 @@
 """Is the actor's imagined plan worth in the real env what the world model says? (issue #18)
 
     python -m dreamer.dream_check runs/x/dmc_cheetah_run/gru/s1 [--at 30000] [--episodes 3]
-        [--every 10]
+        [--every 10] [--horizon 5]
 
 The actor acts in a new env under the run's evaluation rule, and the env's physics state is
 kept before each of its actions. From a posterior state s_t every `--every` steps, the
 actor plans `horizon` steps in imagination (its tanh mean on the prior, as the probe in
 `dreamer.imagination_probe`), and those planned actions are then executed for real, open
-loop, from the physics state at t in a second env. Per start, three reward sums over the
+loop, from the physics state at t in a second env (`--horizon` sets the plan's length; the
+run's own by default). Per start, three reward sums over the
 same `horizon` steps:
 
 - real: what the actor earned acting in the env (closed loop on the posterior);
@@ -96,9 +97,10 @@ def check_episode(agent: Dreamer, play_env: Any, plan_env: Any, horizon: int, ev
             "return": np.array([episode["reward"].sum()], np.float64)}
 
 
-def summary(run: pathlib.Path, at: int | None = None, episodes: int = 3, every: int = 10) -> str:
+def summary(run: pathlib.Path, at: int | None = None, episodes: int = 3, every: int = 10,
+            horizon: int | None = None) -> str:
     """The Markdown table of `dream_check` for the run's checkpoint (or the one kept at env
-    step `at`)."""
+    step `at`), plans of `horizon` steps (default: the run's)."""
     with tempfile.TemporaryDirectory() as folder:
         view = pathlib.Path(folder)
         shutil.copy2(run / "config.yaml", view / "config.yaml")
@@ -112,7 +114,7 @@ def summary(run: pathlib.Path, at: int | None = None, episodes: int = 3, every: 
         agent = load_agent(view, play_env.action_dim)
     if not hasattr(play_env, "physics"):
         raise ValueError(f"{config.task}: dream_check needs a DMC task (a physics state)")
-    horizon = agent.behavior.horizon
+    horizon = horizon or agent.behavior.horizon
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         parts = [check_episode(agent, play_env, plan_env, horizon, every) for _ in range(episodes)]
@@ -138,13 +140,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="the checkpoints the run kept at these env steps (default: its latest)")
     parser.add_argument("--episodes", type=int, default=3, help="episodes per checkpoint")
     parser.add_argument("--every", type=int, default=10, help="agent steps between plan starts")
+    parser.add_argument("--horizon", type=int, default=None,
+                        help="steps per plan (default: the run's imagination horizon)")
     args = parser.parse_args(argv)
-    for name in ("episodes", "every"):
-        if getattr(args, name) < 1:
+    for name in ("episodes", "every", "horizon"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             parser.error(f"--{name} {getattr(args, name)}: must be at least 1")
     try:
         for at in args.at:
-            print(summary(args.run, at, args.episodes, args.every), flush=True)
+            print(summary(args.run, at, args.episodes, args.every, args.horizon), flush=True)
     except (FileNotFoundError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

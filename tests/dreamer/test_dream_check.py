@@ -57,6 +57,7 @@ def test_summary_and_its_errors(tmp_path, capsys):
     assert f"({starts} starts)" in text
     row = text.splitlines()[-1].split("|")
     assert row[1].strip() == "latest" and all(np.isfinite(float(c)) for c in row[3:8])
+    assert "a 3-step plan" in summary(tmp_path, episodes=1, every=20, horizon=3)
     assert main([str(tmp_path), "--at", "5000"]) == 2
     assert "checkpoints/5000.pt does not exist" in capsys.readouterr().err
     with pytest.raises(SystemExit):
