@@ -34,7 +34,7 @@ import torch
 
 from dreamer.agent import Dreamer
 from dreamer.imagination_probe import load_agent, load_config
-from dreamer.trainer import actor_policy
+from dreamer.trainer import actor_policy, run_episode
 from envs import make_env
 from models.rssm import RSSM
 
@@ -44,19 +44,9 @@ CHECK_SEED = 30_000  # + the run's seed: envs apart from training's, evaluation'
 def played_episode(env: Any, agent: Dreamer) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
     """One episode of the evaluation rule (arrays of L + 1 entries, as `run_episode`) and the
     physics state before each action: states[t] is the state in which action[t + 1] acts."""
-    policy = actor_policy(agent, explore=False)
-    obs, state, done = env.reset(), None, False
-    images, actions, rewards = [obs["image"]], [np.zeros(env.action_dim, np.float32)], [0.0]
-    physics = [env.physics.get_state().copy()]
-    while not done:
-        action, state = policy(obs["image"], state)
-        obs, reward, done, _ = env.step(action)
-        images.append(obs["image"])
-        actions.append(action)
-        rewards.append(reward)
-        physics.append(env.physics.get_state().copy())
-    episode = {"image": np.stack(images), "action": np.stack(actions).astype(np.float32),
-               "reward": np.asarray(rewards, np.float32)}
+    physics: list[np.ndarray] = []
+    episode = run_episode(env, actor_policy(agent, explore=False),
+                          after_step=lambda e: physics.append(e.physics.get_state().copy()))
     return episode, physics
 
 

@@ -40,17 +40,23 @@ class NonFiniteError(RuntimeError):
     """Too many consecutive updates had non-finite losses or gradients."""
 
 
-def run_episode(env: Any, policy: Policy, render: bool = True) -> dict[str, np.ndarray]:
-    """One episode as arrays of length L + 1 (see `dreamer.replay`); policy(image, state)."""
+def run_episode(env: Any, policy: Policy, render: bool = True,
+                after_step: Callable[[Any], None] | None = None) -> dict[str, np.ndarray]:
+    """One episode as arrays of length L + 1 (see `dreamer.replay`); policy(image, state).
+    `after_step(env)`, if given, is called after the reset and after each step."""
     obs = env.reset()
     images, actions, rewards = [obs["image"]], [np.zeros(env.action_dim, np.float32)], [0.0]
     state, done = None, False
+    if after_step:
+        after_step(env)
     while not done:
         action, state = policy(obs["image"], state)
         obs, reward, done, _ = env.step(action)
         images.append(obs["image"])
         actions.append(action)
         rewards.append(reward)
+        if after_step:
+            after_step(env)
     return {"image": np.stack(images), "action": np.stack(actions).astype(np.float32),
             "reward": np.asarray(rewards, np.float32)}
 
