@@ -51,6 +51,12 @@ def save(path: pathlib.Path, state: dict[str, Any]) -> None:
         atomic_write(path, buffer.getvalue(), phase="checkpoint_write")
 
 
+def run_checkpoint(run: pathlib.Path, at: int | None = None) -> pathlib.Path:
+    """A run folder's checkpoint: its latest (`checkpoint.pt`), or with `at` the one kept at
+    that env step (`checkpoints/<at>.pt`, train.py's `--keep_checkpoints true`)."""
+    return run / "checkpoint.pt" if at is None else run / "checkpoints" / f"{at}.pt"
+
+
 def keep(path: pathlib.Path, kept: pathlib.Path) -> None:
     """Keep the file `path` also as `kept` (a hard link where the file system has them, else
     a copy), atomically: `kept` is whole or as it was. A later save to `path` replaces that

@@ -24,16 +24,14 @@ from __future__ import annotations
 
 import argparse
 import pathlib
-import shutil
 import sys
-import tempfile
 from typing import Any, Sequence
 
 import numpy as np
 import torch
 
 from dreamer.agent import Dreamer
-from dreamer.imagination_probe import load_agent, load_config
+from dreamer.imagination_probe import actor_rollout, load_agent, load_config, window_sums
 from dreamer.trainer import actor_policy, run_episode
 from envs import make_env
 from models.rssm import RSSM
@@ -52,14 +50,10 @@ def played_episode(env: Any, agent: Dreamer) -> tuple[dict[str, np.ndarray], lis
 
 def imagined_plan(agent: Dreamer, start: Any, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """From posterior states `start` [N, ...]: the actor's planned actions [N, H, A] (tanh
-    mean on the prior) and the reward the model gives each plan, summed [N]."""
-    rssm, state, actions, rewards = agent.world_model.rssm, start, [], []
-    for _ in range(horizon):
-        action = agent.behavior.actor(RSSM.feat(state)).mode()
-        state = rssm.img_step(state, action)
-        actions.append(action)
-        rewards.append(agent.world_model.reward(RSSM.feat(state)).float())
-    return (torch.stack(actions, 1).numpy(), torch.stack(rewards, 0).sum(0).double().numpy())
+    mean on the prior, `actor_rollout`) and the reward the model gives each plan, summed [N]."""
+    states, actions = actor_rollout(agent, start, horizon)
+    reward = agent.world_model.reward(RSSM.feat(states)).float().sum(0)
+    return actions.transpose(0, 1).numpy(), reward.double().numpy()
 
 
 def executed_plan(env: Any, physics_state: np.ndarray, plan: np.ndarray) -> float:
@@ -80,8 +74,7 @@ def check_episode(agent: Dreamer, play_env: Any, plan_env: Any, horizon: int, ev
     length = len(episode["reward"]) - 1
     starts = np.arange(0, length - horizon + 1, every)
     plans, imagined = imagined_plan(agent, post.map(lambda x: x[0, starts]), horizon)
-    cumulative = np.concatenate([[0.0], np.cumsum(episode["reward"][1:], dtype=np.float64)])
-    real = cumulative[starts + horizon] - cumulative[starts]
+    real = window_sums(episode["reward"], horizon)[starts]
     executed = np.array([executed_plan(plan_env, physics[t], plan) for t, plan in zip(starts, plans)])
     return {"real": real, "imagined": imagined, "executed": executed,
             "return": np.array([episode["reward"].sum()], np.float64)}
@@ -91,19 +84,12 @@ def summary(run: pathlib.Path, at: int | None = None, episodes: int = 3, every: 
             horizon: int | None = None) -> str:
     """The Markdown table of `dream_check` for the run's checkpoint (or the one kept at env
     step `at`), plans of `horizon` steps (default: the run's)."""
-    with tempfile.TemporaryDirectory() as folder:
-        view = pathlib.Path(folder)
-        shutil.copy2(run / "config.yaml", view / "config.yaml")
-        source = run / "checkpoint.pt" if at is None else run / "checkpoints" / f"{at}.pt"
-        if not source.exists():
-            raise FileNotFoundError(f"{source} does not exist")
-        (view / "checkpoint.pt").symlink_to(source.resolve())
-        config = load_config(view)
-        seed = CHECK_SEED + int(config.seed)
-        play_env, plan_env = make_env(config, seed), make_env(config, seed + 1)
-        agent = load_agent(view, play_env.action_dim)
+    config = load_config(run)
+    seed = CHECK_SEED + int(config.seed)
+    play_env, plan_env = make_env(config, seed), make_env(config, seed + 1)
     if not hasattr(play_env, "physics"):
         raise ValueError(f"{config.task}: dream_check needs a DMC task (a physics state)")
+    agent = load_agent(run, play_env.action_dim, at)
     horizon = horizon or agent.behavior.horizon
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)

@@ -37,7 +37,7 @@ import torch
 
 from dreamer import config as configuration
 from dreamer.agent import NETWORKS
-from dreamer.checkpoint import atomic_write
+from dreamer.checkpoint import atomic_write, run_checkpoint
 from dreamer.imagination_probe import OWN_HEADER, own_row, probe_all
 from dreamer.replay import file_length
 from dreamer.trainer import Trainer, run_episode
@@ -51,7 +51,7 @@ def copy_run(run: pathlib.Path, out: pathlib.Path, at: int | None = None,
     """config.yaml, checkpoint.pt and replay/ of `run` into the new folder `out`; with `at`,
     `checkpoints/<at>.pt` as checkpoint.pt and the episodes up to env step `at`
     (`action_repeat` env steps per agent step)."""
-    source = run / "checkpoint.pt" if at is None else run / "checkpoints" / f"{at}.pt"
+    source = run_checkpoint(run, at)
     missing = [str(path.relative_to(run)) for path in (run / "config.yaml", source, run / "replay")
                if not path.exists()]
     if missing:

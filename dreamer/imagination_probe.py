@@ -81,12 +81,14 @@ def load_config(run: pathlib.Path) -> configuration.Config:
     return config
 
 
-def load_agent(run: pathlib.Path, action_dim: int) -> Dreamer:
-    """The run's networks from `checkpoint.pt` (fp32, on CPU), built from its config.yaml."""
+def load_agent(run: pathlib.Path, action_dim: int, at: int | None = None) -> Dreamer:
+    """The run's networks (fp32, on CPU), built from its config.yaml: from `checkpoint.pt`,
+    or with `at` from the checkpoint kept at that env step."""
     config = load_config(run)
-    saved = checkpoint.load(run / "checkpoint.pt")
+    path = checkpoint.run_checkpoint(run, at)
+    saved = checkpoint.load(path)
     if saved is None:
-        raise FileNotFoundError(f"no checkpoint.pt in {run}")
+        raise FileNotFoundError(f"{path} does not exist")
     agent = Dreamer(config, action_dim, torch.device("cpu"))
     agent.load_state_dict(agent.behavior.complete_state(saved["agent"]["networks"], "behavior."))
     return agent.eval()
@@ -110,6 +112,19 @@ def _rollout_values(agent: Dreamer, states: State) -> tuple[torch.Tensor, torch.
     return reward.sum(0), returns[0]
 
 
+def actor_rollout(agent: Dreamer, start: State, horizon: int) -> tuple[State, torch.Tensor]:
+    """The prior rolled `horizon` steps from `start` [N, ...] under the actor's tanh mean (a
+    deterministic version of the policy it trains): the states [H, N, ...] and the actions
+    [H, N, A]. Each call draws its own prior samples, as imagination in training does."""
+    states, actions, state = [], [], start
+    for _ in range(horizon):
+        action = agent.behavior.actor(RSSM.feat(state)).mode()
+        state = agent.world_model.rssm.img_step(state, action)
+        states.append(state)
+        actions.append(action)
+    return stack_states(states, dim=0), torch.stack(actions, 0)
+
+
 @torch.no_grad()
 def probe_episode(agent: Dreamer, episode: dict[str, np.ndarray], horizon: int
                   ) -> dict[str, np.ndarray]:
@@ -129,13 +144,8 @@ def probe_episode(agent: Dreamer, episode: dict[str, np.ndarray], horizon: int
     # window t: the replay's actions a_{t+1} .. a_{t+H}, [starts, H, A]
     windows = action[0, 1:].unfold(0, horizon, 1).transpose(1, 2)
     replay = model.rssm.imagine(windows, state).map(lambda x: x.transpose(0, 1))
-    actor, actor_state = [], state
-    for _ in range(horizon):
-        actor_state = model.rssm.img_step(actor_state,
-                                          agent.behavior.actor(RSSM.feat(actor_state)).mode())
-        actor.append(actor_state)
     replay_sum, replay_return = _rollout_values(agent, replay)
-    actor_sum, actor_return = _rollout_values(agent, stack_states(actor, dim=0))
+    actor_sum, actor_return = _rollout_values(agent, actor_rollout(agent, state, horizon)[0])
     return {"real": episode["reward"][1:].astype(np.float64),
             "predicted": predicted[1:].double().numpy(),
             "window": window_sums(episode["reward"], horizon),

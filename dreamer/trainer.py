@@ -288,7 +288,7 @@ class Trainer(LoggedRun):
         self.counters["last_checkpoint"] = self.step  # only once it is on disk
         if self.config.keep_checkpoints:
             checkpoint.keep(self.logdir / "checkpoint.pt",
-                            self.logdir / "checkpoints" / f"{self.step}.pt")
+                            checkpoint.run_checkpoint(self.logdir, self.step))
 
     # -- policies -------------------------------------------------------------------------
     def random_policy(self, image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
