@@ -83,8 +83,11 @@ class WorldModel(nn.Module):
         reward_nll = 0.5 * (self.reward(feat).float() - batch["reward"]).square().mean()
         kl = gaussian_kl(post, prior).mean()
         loss = self.kl_scale * torch.clamp(kl, min=self.free_nats) + image_nll + reward_nll
+        # kl_clamped: 1 where the free-nats floor holds, so neither prior nor posterior gets
+        # a KL gradient on this update (its mean over updates is the share of such updates).
         metrics = {"model_loss": loss, "image_loss": image_nll, "reward_loss": reward_nll,
-                   "kl": kl, "prior_ent": entropy(prior), "post_ent": entropy(post)}
+                   "kl": kl, "kl_clamped": (kl < self.free_nats).float(),
+                   "prior_ent": entropy(prior), "post_ent": entropy(post)}
         return loss, post, {k: v.detach() for k, v in metrics.items()}
 
     def observe_episode(self, episode: dict[str, np.ndarray]) -> State:

@@ -66,3 +66,15 @@ def test_observe_episode_is_the_filter_on_the_episode_as_a_batch_of_one(make_con
                                      batch["action"][:1])
     assert post.mean.shape[:2] == (1, config.batch_length)
     torch.testing.assert_close(model.rssm.feat(post), model.rssm.feat(expected))
+
+
+@pytest.mark.parametrize("free_nats", [0.0, 1e6])
+def test_kl_clamped_marks_updates_without_a_kl_gradient(make_config, batch_for, free_nats):
+    torch.manual_seed(0)
+    model = WorldModel(make_config(free_nats=free_nats), action_dim=2)
+    loss, _, metrics = model.loss(batch_for(make_config(), action_dim=2))
+    loss.backward()
+    prior_grad = sum(p.grad.abs().sum() for n, p in model.rssm.named_parameters()
+                     if n.startswith("img_out") and p.grad is not None)
+    assert float(metrics["kl_clamped"]) == (1.0 if free_nats else 0.0)
+    assert (prior_grad == 0) == bool(free_nats)  # the prior head learns only through the KL
