@@ -9,7 +9,8 @@ seeds (ddof 0). `holds.md` is issue #18's criterion per run: does the mean of it
 evaluations (up to `--step`) reach `--hold` (0.8) of its best evaluation? Beside it, the
 noise floor: the ratio a flat curve at the run's last-three level would have, given the run's
 own evaluation noise (std over its episodes), since the best of many noisy evaluations lies
-above the level the curve holds.
+above the level the curve holds. A run that holds with a best under `--rise` (1.25) times its
+first evaluation is marked flat: the rule passes a run that never rose (a locked one).
 The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers, and
 DreamerV1's published scores (`dreamer/data/dreamerv1_scores.csv`: ~100k, 500k, 1M env steps)
 as black diamonds and, where one lies within a factor 1.25 of `--step`, a table row.
@@ -223,21 +224,24 @@ def noise_floor(level: float, stds: np.ndarray, episodes: int, draws: int = 4000
     return float(np.mean(curves[:, -3:].mean(axis=1) / np.maximum(best, 1e-9)))
 
 
-def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
+def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float = 1.25) -> str:
     """Markdown: per run, its best evaluation up to `step`, the mean of its last three, their
     ratio and whether the ratio is at least `hold` (runs with fewer than 3 evals: listed, no
     verdict). A run whose best is <= 0 has no meaningful ratio and gets no verdict; nor does
     one that has not reached `step` (no evaluation within one interval of it): its ratio so
     far is shown, its verdict column says where it is. The
     noise floor column is `noise_floor` at the last-three level: a ratio near or below it is
-    what evaluation noise alone gives a curve that neither rises nor falls."""
+    what evaluation noise alone gives a curve that neither rises nor falls. A run that holds
+    while its best is under `rise` times its first evaluation is marked flat: it stayed at
+    its first level (as a run locked in a bad policy does), so the rule passes it without
+    the run having learned anything to hold."""
     lines = [f"Does learning hold? Mean of the last three evaluations (up to {step:,} env steps) "
              f"against the run's best; holds if the ratio is >= {hold:g}. Noise floor: the "
              "ratio a flat curve at the last-three level would have in expectation, given the "
              "run's own evaluation noise (– where the std was not logged).", "",
              "| task | variant | seed | evals | best (at step) | last three: mean | ratio | noise floor | holds |",
              "|---|---|---|---|---|---|---|---|---|"]
-    held = total = 0
+    held = total = flat = 0
     for run in sorted(runs, key=lambda r: (r.task, r.variant, r.seed)):
         keep = run.steps <= step
         steps, returns = run.steps[keep], run.returns[keep]
@@ -254,13 +258,19 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8) -> str:
             continue
         last = float(returns[-3:].mean())
         ratio = last / float(returns[best])
-        verdict = ("yes" if ratio >= hold else "**no**") if reached else not_yet
+        is_flat = returns[best] < rise * max(float(returns[0]), 0.0)
+        verdict = ("**no**" if ratio < hold else f"yes, flat (best < {rise:g} x first)"
+                   if is_flat else "yes") if reached else not_yet
         total += reached
         held += reached and ratio >= hold
+        flat += reached and ratio >= hold and is_flat
         floor = noise_floor(last, stds, run.episodes)
         floor_text = "–" if np.isnan(floor) else f"{floor:.2f}"
         lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | {verdict} |")
     lines += ["", f"{held} of {total} runs with a verdict hold."]
+    if flat:
+        lines[-1] += (f" {flat} of them flat: a best under {rise:g} x the first evaluation, "
+                      "so the rule passes a run that never rose above its first level.")
     return "\n".join(lines) + "\n"
 
 
@@ -349,11 +359,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="env step of the table (default: the largest evaluated step)")
     parser.add_argument("--hold", type=float, default=0.8,
                         help="holds.md: the fraction of its best a run's last three evals must reach")
+    parser.add_argument("--rise", type=float, default=1.25,
+                        help="holds.md: a held run whose best is under this times its first "
+                             "eval is marked flat (it never learned)")
     parser.add_argument("--keep-runs", action="store_true",
                         help="also copy each run's config, metrics and done.json to <out>/runs")
     args = parser.parse_args(argv)
     if not 0.0 < args.hold <= 1.0:
         parser.error(f"--hold {args.hold}: must be in (0, 1]")
+    if not args.rise >= 1.0:
+        parser.error(f"--rise {args.rise}: must be >= 1")
     runs = load_runs(args.root)
     if not runs:
         print(f"error: no runs (config.yaml + metrics.jsonl) under {args.root}", file=sys.stderr)
@@ -362,7 +377,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     table, left_out = summarise(runs, step)
     args.out.mkdir(parents=True, exist_ok=True)
     print(write_tables(table, step, args.out))
-    holds = holds_table(runs, step, args.hold)
+    holds = holds_table(runs, step, args.hold, args.rise)
     (args.out / "holds.md").write_text(holds)
     print(holds)
     print(f"curves: {plot_curves(runs, args.out)}")

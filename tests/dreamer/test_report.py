@@ -137,6 +137,18 @@ def test_holds_table_shows_the_noise_floor_where_stds_are_logged(tmp_path):
     assert f"| 121.0 | 0.76 | {floor:.2f} | **no** |" in text
 
 
+def test_holds_table_marks_a_run_that_never_rose_above_its_first_evaluation(tmp_path):
+    make_run(tmp_path, "dmc_cartpole_swingup", "ode", 1, [74, 75, 78, 74, 73])  # locked
+    make_run(tmp_path, "dmc_cartpole_swingup", "ode", 2, [74, 190, 180, 170, 160])
+    runs = report.load_runs(tmp_path)
+    text = report.holds_table(runs, step=500)
+    assert "| 78.0 (300) | 75.0 | 0.96 | – | yes, flat (best < 1.25 x first) |" in text
+    assert "| 190.0 (200) | 170.0 | 0.89 | – | yes |" in text
+    assert "2 of 2 runs with a verdict hold. 1 of them flat" in text
+    # a looser threshold no longer calls it flat
+    assert "yes, flat" not in report.holds_table(runs, step=500, rise=1.05)
+
+
 def test_report_writes_holds_and_rejects_a_bad_hold(tmp_path, capsys):
     synthetic_sweep(tmp_path / "runs")
     assert report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
@@ -144,6 +156,9 @@ def test_report_writes_holds_and_rejects_a_bad_hold(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "bad"), "--hold", "1.5"])
     assert exit_info.value.code == 2 and "--hold 1.5" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "bad"), "--rise", "0.5"])
+    assert exit_info.value.code == 2 and "--rise 0.5" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
 
 
