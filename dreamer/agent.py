@@ -56,6 +56,13 @@ def make_adam(params: list[nn.Parameter], lr: float, eps: float) -> torch.optim.
 NETWORKS = ("model", "actor", "value")  # each with its own optimiser
 
 
+def actor_lr_at(config: Any, step: int) -> float:
+    """The actor's learning rate at env step `step`: `actor_lr`, times `actor_lr_drop` from
+    env step `actor_lr_drop_at` on (0: never, as in DreamerV1)."""
+    late = 0 < config.actor_lr_drop_at <= step
+    return config.actor_lr * (config.actor_lr_drop if late else 1.0)
+
+
 class Dreamer(nn.Module):
     """DreamerV1 with a pluggable RSSM cell (`config.cell`) and objective (`config.objective`).
 
@@ -135,6 +142,11 @@ class Dreamer(nn.Module):
             for param, grad in zip(params, grads):
                 param.grad = grad
         return metrics
+
+    def set_learning_rate(self, name: str, lr: float) -> None:
+        """Set the learning rate of optimiser `name` (one of NETWORKS)."""
+        for group in self.optimizers[name].param_groups:
+            group["lr"] = lr
 
     def step_optimizers(self, names: tuple[str, ...]) -> dict[str, torch.Tensor]:
         """Clip each named network's gradient norm to `grad_clip`, then step their

@@ -57,6 +57,7 @@ POSITIVE = ("steps", "action_repeat", "time_limit", "image_size", "train_every",
 NON_NEGATIVE = ("seed", "prefill", "train_steps", "pretrain", "expl_noise", "video_every",
                 "free_nats", "kl_scale", "min_std", "actor_min_std", "ode_dof",
                 "bird_reweight_clip", "bird_ent_alpha", "actor_entropy", "value_target_every",
+                "actor_lr_drop_at",
                 "mf_start_steps",
                 "mf_update_after",
                 "td3_act_noise", "td3_target_noise", "td3_noise_clip", "sim_weight_decay",
@@ -192,6 +193,8 @@ def validate(config: Config) -> None:
     for key in UNIT_INTERVAL:
         if not 0 <= config[key] <= 1:
             raise ConfigError(f"{key}={config[key]!r} must be in [0, 1]")
+    if not 0 < config.actor_lr_drop <= 1:
+        raise ConfigError(f"actor_lr_drop={config.actor_lr_drop!r} must be in (0, 1]")
     state_task = config.task.startswith(STATE_TASK_PREFIX)
     if state_task != (config.variant in STATE_VARIANTS):
         family = "state (gym_*)" if state_task else "pixel (dmc_*)"

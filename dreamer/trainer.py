@@ -18,7 +18,7 @@ import torch
 
 from dreamer import checkpoint
 from dreamer import config as configuration
-from dreamer.agent import Dreamer, fast_bf16, resolve_device
+from dreamer.agent import Dreamer, actor_lr_at, fast_bf16, resolve_device
 from dreamer.behavior import imagine_ahead
 from dreamer.crashpoints import crashpoint
 from dreamer.memory import keep_freed_memory
@@ -168,6 +168,7 @@ class Trainer(LoggedRun):
         start, metrics = time.time(), []
         fresh = ({**self.fresh_model_losses(), **self.value_against_returns()}
                  if self.counters["updates"] < updates_due(self.config, self.step) else {})
+        self.agent.set_learning_rate("actor", actor_lr_at(self.config, self.step))
         while self.counters["updates"] < updates_due(self.config, self.step):
             metrics.append(self.agent.update(self.sample_batch()))
             self.counters["updates"] += 1
@@ -182,6 +183,7 @@ class Trainer(LoggedRun):
             means = torch.stack([torch.stack([m[n].float() for n in names]) for m in metrics]).mean(0)
             row = dict(zip(names, means.tolist()))
             row["updates"] = self.counters["updates"]
+            row["actor_lr"] = self.agent.optimizers["actor"].param_groups[0]["lr"]
             row["updates_per_second"] = len(metrics) / max(time.time() - start, 1e-9)
             row["nonfinite_updates"] = self.agent.nonfinite_updates
             self.logger.scalars(self.step, {**row, **fresh})

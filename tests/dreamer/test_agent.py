@@ -3,7 +3,7 @@ import copy
 import pytest
 import torch
 
-from dreamer.agent import Dreamer, resolve_precision
+from dreamer.agent import Dreamer, actor_lr_at, resolve_precision
 from dreamer.world_model import preprocess
 from models import RSSM, kernels
 
@@ -184,3 +184,17 @@ def test_a_resumed_agent_keeps_its_own_learning_rates(make_config, batch_for):
     saved = state["optimizers"]["actor"]["state"]
     assert torch.equal(resumed.optimizers["actor"].state_dict()["state"][0]["exp_avg"],
                        saved[0]["exp_avg"])
+
+
+def test_actor_lr_drops_from_its_env_step_on(make_config):
+    """actor_lr_drop_at 0 keeps DreamerV1's constant rate; N scales it by actor_lr_drop
+    from env step N on."""
+    assert actor_lr_at(make_config(), 10**9) == make_config().actor_lr
+    config = make_config(actor_lr=8.0e-5, actor_lr_drop_at=500, actor_lr_drop=0.1)
+    assert actor_lr_at(config, 499) == 8.0e-5
+    assert actor_lr_at(config, 500) == pytest.approx(8.0e-6)
+    agent = Dreamer(config, 2, torch.device("cpu"))
+    agent.set_learning_rate("actor", actor_lr_at(config, 500))
+    rates = {k: o.param_groups[0]["lr"] for k, o in agent.optimizers.items()}
+    assert rates == {"model": config.model_lr, "actor": pytest.approx(8.0e-6),
+                     "value": config.value_lr}

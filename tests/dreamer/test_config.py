@@ -53,6 +53,9 @@ def test_bad_flags(args, message):
     (["defaults"], None, {"precision": "fp16"}, "precision='fp16' is not allowed"),
     (["defaults"], None, {"gamma": 1.5}, r"gamma=1.5 must be in \[0, 1\]"),
     (["defaults"], None, {"device": "gpu"}, "device='gpu' is not allowed"),
+    (["defaults"], None, {"actor_lr_drop": 0.0}, r"actor_lr_drop=0.0 must be in \(0, 1\]"),
+    (["defaults"], None, {"actor_lr_drop": 2.0}, r"actor_lr_drop=2.0 must be in \(0, 1\]"),
+    (["defaults"], None, {"actor_lr_drop_at": -1}, "actor_lr_drop_at=-1 must be >= 0"),
 ])
 def test_bad_values(names, variant, overrides, message):
     with pytest.raises(ConfigError, match=message):

@@ -113,6 +113,19 @@ def test_resume_gives_the_same_losses_as_an_uninterrupted_run(tmp_path):
                 assert a[key] == b[key], (key, a["step"])
 
 
+def test_actor_lr_drop_applies_from_its_step_and_after_a_resume(tmp_path):
+    """The logged actor rate is actor_lr before actor_lr_drop_at and a tenth from it on,
+    in a run resumed after the drop as in one that crossed it."""
+    config = config_for(steps=400, actor_lr_drop_at=300, actor_lr_drop=0.1)
+    Trainer(config, tmp_path / "run").run()
+    Trainer(config_for(steps=600, actor_lr_drop_at=300, actor_lr_drop=0.1), tmp_path / "run").run()
+    rates = {r["step"]: r["actor_lr"] for r in read_metrics(tmp_path / "run" / "metrics.jsonl")
+             if "actor_lr" in r}
+    assert any(step < 300 for step in rates) and any(step > 400 for step in rates)
+    for step, rate in rates.items():
+        assert rate == pytest.approx(config.actor_lr * (0.1 if step >= 300 else 1.0)), step
+
+
 def test_nonfinite_losses_stop_the_run_and_keep_the_checkpoint(tmp_path, monkeypatch):
     trainer = Trainer(config_for(steps=400, max_nonfinite=3), tmp_path / "run")
     trainer.run()
