@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from dreamer import config as configuration
-from dreamer.agent import NETWORKS, actor_lr_at
+from dreamer.agent import NETWORKS
 from dreamer.checkpoint import atomic_write, run_checkpoint
 from dreamer.imagination_probe import OWN_HEADER, own_row, probe_all
 from dreamer.replay import file_length
@@ -110,7 +110,6 @@ def continue_frozen(run: pathlib.Path, out: pathlib.Path, updates: int, every: i
     copy_run(run, out, at, config.action_repeat)
     config.update(video_every=0, keep_checkpoints=False)  # checkpoint.pt: the copy's last state
     trainer = Trainer(config, out)
-    trainer.agent.set_learning_rate("actor", actor_lr_at(config, trainer.step))
     lines = [f"{run}, continued on its frozen replay ({trainer.replay.total_steps} agent steps, "
              f"{len(trainer.replay.episodes)} episodes) from env step {trainer.step}, "
              f"stepping {' '.join(networks)}"

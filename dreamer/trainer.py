@@ -123,6 +123,7 @@ class Trainer(LoggedRun):
             self.counters.update(saved["counters"])
             checkpoint.restore_rngs(saved["rngs"], self.rng, self.envs())
         self.step = self.replay.total_steps * config.action_repeat
+        self.apply_actor_lr()
         # Rows up to the checkpoint's step were logged before it was saved: keep them (a
         # finished run extended to more steps keeps its last evaluation). Rows after it came
         # from networks the resume discards, and the work they logged is redone: drop them.
@@ -168,7 +169,7 @@ class Trainer(LoggedRun):
         start, metrics = time.time(), []
         fresh = ({**self.fresh_model_losses(), **self.value_against_returns()}
                  if self.counters["updates"] < updates_due(self.config, self.step) else {})
-        self.agent.set_learning_rate("actor", actor_lr_at(self.config, self.step))
+        self.apply_actor_lr()
         while self.counters["updates"] < updates_due(self.config, self.step):
             metrics.append(self.agent.update(self.sample_batch()))
             self.counters["updates"] += 1
@@ -187,6 +188,10 @@ class Trainer(LoggedRun):
             row["updates_per_second"] = len(metrics) / max(time.time() - start, 1e-9)
             row["nonfinite_updates"] = self.agent.nonfinite_updates
             self.logger.scalars(self.step, {**row, **fresh})
+
+    def apply_actor_lr(self) -> None:
+        """The actor's learning rate that the schedule (`actor_lr_at`) gives this env step."""
+        self.agent.set_learning_rate("actor", actor_lr_at(self.config, self.step))
 
     @torch.no_grad()
     def fresh_model_losses(self) -> dict[str, float]:
