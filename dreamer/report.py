@@ -9,7 +9,8 @@ seeds (ddof 0). `holds.md` is issue #18's criterion per run: does the mean of it
 evaluations (up to `--step`) reach `--hold` (0.8) of its best evaluation? Beside it, the
 noise floor: the ratio a flat curve at the run's last-three level would have, given the run's
 own evaluation noise (std over its episodes), since the best of many noisy evaluations lies
-above the level the curve holds. A run that holds with a best under `--rise` (1.25) times its
+above the level the curve holds, and the chance that such a flat curve passes the rule
+(flat passes). A run that holds with a best under `--rise` (1.25) times its
 first evaluation is marked flat: the rule passes a run that never rose (a locked one).
 The paper's reported 200k values (`dreamer/data/paper_table1.csv`) appear as markers, and
 DreamerV1's published scores (`dreamer/data/dreamerv1_scores.csv`: ~100k, 500k, 1M env steps)
@@ -210,18 +211,35 @@ def print_each(runs: Sequence[pathlib.Path], summary: Callable[[pathlib.Path], s
     return 0
 
 
-def noise_floor(level: float, stds: np.ndarray, episodes: int, draws: int = 4000,
-                seed: int = 0) -> float:
-    """The mean ratio (last three / best) of a flat curve: each of the len(stds) evaluations
-    drawn as `level` + its standard error (std / sqrt(episodes - 1)) times a standard normal.
-    1.0 without noise; below 1 because the best of several noisy evaluations is above
-    `level`. NaN where a std is missing. Seeded: the same inputs give the same number."""
+def flat_ratios(level: float, stds: np.ndarray, episodes: int, draws: int = 4000,
+                seed: int = 0) -> np.ndarray | None:
+    """The ratios (last three / best) of `draws` flat curves: each of the len(stds)
+    evaluations drawn as `level` + its standard error (std / sqrt(episodes - 1)) times a
+    standard normal. None where a std is missing or there are fewer than 3 evaluations.
+    Seeded: the same inputs give the same draws."""
     if len(stds) < 3 or level <= 0 or np.isnan(stds).any():
-        return float("nan")
+        return None
     errors = stds / np.sqrt(max(episodes - 1, 1))
     curves = level + np.random.default_rng(seed).standard_normal((draws, len(stds))) * errors
-    best = curves.max(axis=1)
-    return float(np.mean(curves[:, -3:].mean(axis=1) / np.maximum(best, 1e-9)))
+    return curves[:, -3:].mean(axis=1) / np.maximum(curves.max(axis=1), 1e-9)
+
+
+def noise_floor(level: float, stds: np.ndarray, episodes: int, draws: int = 4000,
+                seed: int = 0) -> float:
+    """The mean ratio (last three / best) of a flat curve at `level` with the run's
+    evaluation noise (`flat_ratios`). 1.0 without noise; below 1 because the best of several
+    noisy evaluations is above `level`. NaN where a std is missing."""
+    ratios = flat_ratios(level, stds, episodes, draws, seed)
+    return float("nan") if ratios is None else float(ratios.mean())
+
+
+def flat_pass_chance(level: float, stds: np.ndarray, episodes: int, hold: float = 0.8,
+                     draws: int = 4000, seed: int = 0) -> float:
+    """The chance that a flat curve at `level`, with the run's evaluation noise, passes the
+    rule (ratio >= `hold`): how often a run that neither rises nor falls would be called
+    held. NaN where a std is missing."""
+    ratios = flat_ratios(level, stds, episodes, draws, seed)
+    return float("nan") if ratios is None else float((ratios >= hold).mean())
 
 
 def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float = 1.25) -> str:
@@ -231,17 +249,21 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float 
     one that has not reached `step` (no evaluation within one interval of it): its ratio so
     far is shown, its verdict column says where it is. The
     noise floor column is `noise_floor` at the last-three level: a ratio near or below it is
-    what evaluation noise alone gives a curve that neither rises nor falls. A run that holds
+    what evaluation noise alone gives a curve that neither rises nor falls; `flat passes` is
+    `flat_pass_chance`, how often such a curve passes the rule. A run that holds
     while its best is under `rise` times its first evaluation is marked flat: it stayed at
     its first level (as a run locked in a bad policy does), so the rule passes it without
     the run having learned anything to hold."""
     lines = [f"Does learning hold? Mean of the last three evaluations (up to {step:,} env steps) "
              f"against the run's best; holds if the ratio is >= {hold:g}. Noise floor: the "
              "ratio a flat curve at the last-three level would have in expectation, given the "
-             "run's own evaluation noise (– where the std was not logged).", "",
-             "| task | variant | seed | evals | best (at step) | last three: mean | ratio | noise floor | holds |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "run's own evaluation noise; flat passes: how often such a curve would pass the "
+             "rule (– where the std was not logged).", "",
+             "| task | variant | seed | evals | best (at step) | last three: mean | ratio | noise floor "
+             "| flat passes | holds |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     held = total = flat = 0
+    all_flat_pass = []  # per run with a verdict and logged stds: the chance a flat curve passes
     for run in sorted(runs, key=lambda r: (r.task, r.variant, r.seed)):
         keep = run.steps <= step
         steps, returns = run.steps[keep], run.returns[keep]
@@ -254,7 +276,7 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float 
         reached = run.at(step) is not None
         not_yet = f"not yet (last eval {int(steps[-1]):,})"
         if len(returns) < 3 or returns[best] <= 0:
-            lines.append(head + f"– | – | – | {'–' if reached else not_yet} |")
+            lines.append(head + f"– | – | – | – | {'–' if reached else not_yet} |")
             continue
         last = float(returns[-3:].mean())
         ratio = last / float(returns[best])
@@ -265,12 +287,18 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float 
         held += reached and ratio >= hold
         flat += reached and ratio >= hold and is_flat
         floor = noise_floor(last, stds, run.episodes)
-        floor_text = "–" if np.isnan(floor) else f"{floor:.2f}"
+        chance = flat_pass_chance(last, stds, run.episodes, hold)
+        if reached:
+            all_flat_pass.append(chance)
+        floor_text = "– | –" if np.isnan(floor) else f"{floor:.2f} | {chance:.0%}"
         lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | {verdict} |")
     lines += ["", f"{held} of {total} runs with a verdict hold."]
     if flat:
         lines[-1] += (f" {flat} of them flat: a best under {rise:g} x the first evaluation, "
                       "so the rule passes a run that never rose above its first level.")
+    if all_flat_pass and not np.isnan(all_flat_pass).any():
+        lines[-1] += (f" Were every run flat at its last-three level with its own noise, all "
+                      f"{len(all_flat_pass)} would hold with chance {np.prod(all_flat_pass):.0%}.")
     return "\n".join(lines) + "\n"
 
 

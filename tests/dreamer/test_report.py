@@ -91,19 +91,19 @@ def test_holds_table_applies_the_last_three_against_best_rule(tmp_path):
     make_run(tmp_path, "dmc_cartpole_swingup", "ode", 0, [10, 20])                  # too short
     runs = report.load_runs(tmp_path)
     text = report.holds_table(runs, step=500)
-    assert "| dmc_cartpole_swingup | gru | 0 | 5 | 200.0 (200) | 170.0 | 0.85 | – | yes |" in text
-    assert "| dmc_cartpole_swingup | gru | 1 | 5 | 200.0 (200) | 83.3 | 0.42 | – | **no** |" in text
-    assert "| dmc_cartpole_swingup | ode | 0 | 2 | 20.0 (200) | – | – | – | not yet (last eval 200) |" in text
+    assert "| dmc_cartpole_swingup | gru | 0 | 5 | 200.0 (200) | 170.0 | 0.85 | – | – | yes |" in text
+    assert "| dmc_cartpole_swingup | gru | 1 | 5 | 200.0 (200) | 83.3 | 0.42 | – | – | **no** |" in text
+    assert "| dmc_cartpole_swingup | ode | 0 | 2 | 20.0 (200) | – | – | – | – | not yet (last eval 200) |" in text
     assert "1 of 2 runs with a verdict hold." in text
     # a run short of the step shows its ratio so far, and no verdict
     make_run(tmp_path, "dmc_walker_walk", "gru", 0, [50, 200, 180, 170])  # to 400 of 500
     text = report.holds_table(report.load_runs(tmp_path), step=500)
-    assert "| dmc_walker_walk | gru | 0 | 4 | 200.0 (200) | 183.3 | 0.92 | – | not yet (last eval 400) |" in text
+    assert "| dmc_walker_walk | gru | 0 | 4 | 200.0 (200) | 183.3 | 0.92 | – | – | not yet (last eval 400) |" in text
     assert "1 of 2 runs with a verdict hold." in text
     # only evaluations up to the step count: seed 1 at 300 has last three 80, 200, 140
     early = report.holds_table(runs, step=300)
-    assert "| dmc_cartpole_swingup | gru | 1 | 3 | 200.0 (200) | 140.0 | 0.70 | – | **no** |" in early
-    assert "| 83.3 | 0.42 | – | yes |" in report.holds_table(runs, step=500, hold=0.4)
+    assert "| dmc_cartpole_swingup | gru | 1 | 3 | 200.0 (200) | 140.0 | 0.70 | – | – | **no** |" in early
+    assert "| 83.3 | 0.42 | – | – | yes |" in report.holds_table(runs, step=500, hold=0.4)
 
 
 def test_noise_floor_is_one_without_noise_and_falls_with_it():
@@ -122,6 +122,20 @@ def test_noise_floor_is_one_without_noise_and_falls_with_it():
     assert np.isnan(report.noise_floor(100.0, np.ones(2), 10))
 
 
+def test_flat_pass_chance_is_one_without_noise_and_falls_with_it():
+    assert report.flat_pass_chance(100.0, np.zeros(20), episodes=10) == 1.0
+    small = report.flat_pass_chance(100.0, np.full(20, 10.0), episodes=10)
+    large = report.flat_pass_chance(100.0, np.full(20, 60.0), episodes=10)
+    assert small > 0.99 and 0.0 < large < 0.6
+    # the chance and the floor come from the same draws: a floor under the rule's 0.8
+    # means a flat curve fails more often than it passes
+    assert report.noise_floor(100.0, np.full(20, 60.0), 10) < 0.8
+    # a looser rule passes more of the same flat curves; more episodes, too
+    assert report.flat_pass_chance(100.0, np.full(20, 60.0), 10, hold=0.6) > large
+    assert report.flat_pass_chance(100.0, np.full(20, 60.0), episodes=100) > large
+    assert np.isnan(report.flat_pass_chance(100.0, np.array([1.0, np.nan, 1.0]), 10))
+
+
 def test_holds_table_shows_the_noise_floor_where_stds_are_logged(tmp_path):
     make_run(tmp_path, "dmc_walker_walk", "gru", 0, [100, 160, 120, 125, 118])
     path = tmp_path / "dmc_walker_walk" / "gru" / "s0" / "metrics.jsonl"
@@ -133,8 +147,10 @@ def test_holds_table_shows_the_noise_floor_where_stds_are_logged(tmp_path):
     runs = report.load_runs(tmp_path)
     assert runs[0].episodes == 1 and len(runs[0].stds) == 5  # the debug preset's 1 episode
     floor = report.noise_floor(121.0, np.full(5, 50.0), 1)
+    chance = report.flat_pass_chance(121.0, np.full(5, 50.0), 1)
     text = report.holds_table(runs, step=500)
-    assert f"| 121.0 | 0.76 | {floor:.2f} | **no** |" in text
+    assert f"| 121.0 | 0.76 | {floor:.2f} | {chance:.0%} | **no** |" in text
+    assert f"all 1 would hold with chance {chance:.0%}." in text
 
 
 def test_holds_table_marks_a_run_that_never_rose_above_its_first_evaluation(tmp_path):
@@ -142,8 +158,8 @@ def test_holds_table_marks_a_run_that_never_rose_above_its_first_evaluation(tmp_
     make_run(tmp_path, "dmc_cartpole_swingup", "ode", 2, [74, 190, 180, 170, 160])
     runs = report.load_runs(tmp_path)
     text = report.holds_table(runs, step=500)
-    assert "| 78.0 (300) | 75.0 | 0.96 | – | yes, flat (best < 1.25 x first) |" in text
-    assert "| 190.0 (200) | 170.0 | 0.89 | – | yes |" in text
+    assert "| 78.0 (300) | 75.0 | 0.96 | – | – | yes, flat (best < 1.25 x first) |" in text
+    assert "| 190.0 (200) | 170.0 | 0.89 | – | – | yes |" in text
     assert "2 of 2 runs with a verdict hold. 1 of them flat" in text
     # a looser threshold no longer calls it flat
     assert "yes, flat" not in report.holds_table(runs, step=500, rise=1.05)
@@ -182,4 +198,4 @@ def test_run_curve_without_stds_has_no_noise_floor():
     run = report.RunCurve("t", "gru", 0, 100, np.array([100, 200, 300, 400]),
                           np.array([10.0, 40.0, 30.0, 20.0]))
     assert np.isnan(run.stds).all() and len(run.stds) == 4
-    assert "| 30.0 | 0.75 | – | **no** |" in report.holds_table([run], step=400)
+    assert "| 30.0 | 0.75 | – | – | **no** |" in report.holds_table([run], step=400)
