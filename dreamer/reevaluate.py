@@ -15,7 +15,10 @@ of the new estimates says whether the run fell or only lost its lucky draw.
 Needs the run made with `--keep_checkpoints true` (`checkpoints/<env step>.pt`). Writes a
 markdown table to `--out` (atomically) and prints it: per checkpoint, the run's own
 evaluation (mean ± std over its episodes) and the new one (mean ± std, standard error of the
-mean), then the rule's ratio from each. fp32 on CPU.
+mean), then the rule's ratio from each. The new ratio is given twice: against the checkpoint
+the run's own evaluations called best, and against the highest new evaluation of the
+checkpoints played (a last-three one can be it: the run's true best need not be where its
+noisy evaluations put it). fp32 on CPU.
 """
 from __future__ import annotations
 
@@ -88,9 +91,12 @@ def table(run: pathlib.Path, logged: dict[int, tuple[float, float]], best: int,
                      f"{returns.mean():.1f} ± {returns.std():.1f} | {error:.1f} |")
     if best in new and all(s in new for s in last):
         own = np.mean([logged[s][0] for s in last]) / logged[best][0]
-        again = np.mean([new[s].mean() for s in last]) / new[best].mean()
-        lines += ["", f"Ratio (last three / best): {own:.2f} from the run's evaluations, "
-                      f"{again:.2f} from the new ones."]
+        level = np.mean([new[s].mean() for s in last])
+        highest = max(new, key=lambda s: new[s].mean())
+        lines += ["", f"Ratio (last three / best): {own:.2f} from the run's evaluations; "
+                      f"from the new ones {level / new[best].mean():.2f} against the run's best "
+                      f"checkpoint and {level / new[highest].mean():.2f} against the highest "
+                      f"of these ({highest:,})."]
     return "\n".join(lines) + "\n"
 
 

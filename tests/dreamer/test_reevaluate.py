@@ -46,7 +46,11 @@ def test_the_table_gives_both_ratios():
     text = table(pathlib.Path("r"), logged, 100, [200, 300, 400], new, 10)
     assert "| 100 | best | 100.0 ± 5.0 | 80.0 ± 10.0 | 10.0 |" in text
     assert "| 300 | last three | 60.0 ± 5.0 | 60.0 ± 10.0 | 10.0 |" in text
-    assert "0.60 from the run's evaluations, 0.75 from the new ones." in text
+    assert ("0.60 from the run's evaluations; from the new ones 0.75 against the run's best "
+            "checkpoint and 0.75 against the highest of these (100).") in text
+    new[300] = np.array([90.0, 110.0])  # a last-three checkpoint above the best one, anew
+    text = table(pathlib.Path("r"), logged, 100, [200, 300, 400], new, 10)
+    assert "0.92 against the run's best checkpoint and 0.73 against the highest of these (300)." in text
 
 
 def test_play_is_the_evaluation_rule_and_repeats_itself(tmp_path):
