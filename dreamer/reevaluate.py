@@ -9,8 +9,9 @@ its policy holds (the winner's curse; `dreamer.report.noise_floor`), so a run ca
 rule by luck alone. Here the checkpoints kept at the run's best evaluation and at its last
 three (up to `--step`; or those of `--at`) each play `--episodes` new episodes under the
 evaluation rule, on an env seeded apart from training's and evaluation's (REEVAL_SEED + the
-run's seed). The best is so estimated anew, free of the luck that picked it, and the ratio
-of the new estimates says whether the run fell or only lost its lucky draw.
+run's seed; every checkpoint meets the same starts, so their differences are paired). The
+best is so estimated anew, free of the luck that picked it, and the ratio of the new
+estimates says whether the run fell or only lost its lucky draw.
 
 Needs the run made with `--keep_checkpoints true` (`checkpoints/<env step>.pt`). Writes a
 markdown table to `--out` (atomically) and prints it: per checkpoint, the run's own
@@ -18,38 +19,35 @@ evaluation (mean ± std over its episodes) and the new one (mean ± std, standar
 mean), then the rule's ratio from each. The new ratio is given twice: against the checkpoint
 the run's own evaluations called best, and against the highest new evaluation of the
 checkpoints played (a last-three one can be it: the run's true best need not be where its
-noisy evaluations put it). fp32 on CPU.
+noisy evaluations put it), each with a 90 % bootstrap interval over the new episodes (the
+highest re-drawn in each resample, so its own luck is in the interval). fp32 on CPU.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 from typing import Sequence
 
 import numpy as np
-import torch
 
 from dreamer import checkpoint
 from dreamer.checkpoint import atomic_write
-from dreamer.imagination_probe import load_agent, load_config
-from dreamer.trainer import actor_policy, run_episode
+from dreamer.config import STATE_VARIANTS
+from dreamer.imagination_probe import load_agent, load_config, own_episodes
+from dreamer.logger import read_metrics
 from envs import make_env
 
 REEVAL_SEED = 40_000  # + the run's seed: an env apart from training's, evaluation's and the probes'
+RESAMPLES = 2000  # bootstrap resamples of the new episodes
 
 
 def logged_evaluations(run: pathlib.Path) -> dict[int, tuple[float, float]]:
-    """The run's own evaluations from metrics.jsonl: env step -> (mean, std over episodes);
-    std NaN where it was not logged."""
-    evaluations = {}
-    for line in (run / "metrics.jsonl").read_text().splitlines():
-        row = json.loads(line)
-        if "eval_return" in row:
-            evaluations[int(row["step"])] = (float(row["eval_return"]),
-                                             float(row.get("eval_return_std", float("nan"))))
-    return evaluations
+    """The run's own evaluations from metrics.jsonl (a torn last line ignored): env step ->
+    (mean, std over episodes); std NaN where it was not logged."""
+    return {int(row["step"]): (float(row["eval_return"]),
+                               float(row.get("eval_return_std", float("nan"))))
+            for row in read_metrics(run / "metrics.jsonl") if "eval_return" in row}
 
 
 def rule_steps(evaluations: dict[int, tuple[float, float]], step: int) -> tuple[int, list[int]]:
@@ -62,24 +60,29 @@ def rule_steps(evaluations: dict[int, tuple[float, float]], step: int) -> tuple[
     return best, steps[-3:]
 
 
-def play(run: pathlib.Path, at: int, episodes: int) -> np.ndarray:
-    """Returns [episodes] of the checkpoint kept at env step `at`, under the evaluation rule
-    (the actor without exploration noise), on the re-evaluation env."""
-    config = load_config(run)
-    env = make_env(config, REEVAL_SEED + int(config.seed))
-    agent = load_agent(run, env.action_dim, at)
-    torch.manual_seed(REEVAL_SEED + int(config.seed) + at)
-    policy = actor_policy(agent, explore=False)
-    with torch.no_grad():
-        return np.array([float(run_episode(env, policy, render=True)["reward"].sum())
-                         for _ in range(episodes)])
+def ratios(new: dict[int, np.ndarray], best: int, last: list[int]) -> tuple[float, float]:
+    """Mean of the last three checkpoints' returns over that of the `best` one, and over the
+    highest mean among all of `new` (env step -> returns [episodes])."""
+    level = float(np.mean([new[s].mean() for s in last]))
+    return level / float(new[best].mean()), level / max(float(r.mean()) for r in new.values())
+
+
+def bootstrap(new: dict[int, np.ndarray], best: int, last: list[int],
+              resamples: int = RESAMPLES, seed: int = 0) -> np.ndarray:
+    """`ratios` of `resamples` bootstrap resamples of each checkpoint's episodes (the
+    checkpoints resampled together, episode by episode, since they share their starts):
+    [resamples, 2]. Seeded."""
+    episodes = min(len(r) for r in new.values())
+    picks = np.random.default_rng(seed).integers(0, episodes, (resamples, episodes))
+    return np.array([ratios({s: r[pick] for s, r in new.items()}, best, last) for pick in picks])
 
 
 def table(run: pathlib.Path, logged: dict[int, tuple[float, float]], best: int,
-          last: list[int], new: dict[int, np.ndarray], logged_episodes: int) -> str:
-    """Markdown: each checkpoint's logged and new evaluation, then the two ratios."""
-    lines = [f"Re-evaluation of `{run}`: {len(next(iter(new.values())))} new episodes per "
-             f"checkpoint (the run's own: {logged_episodes}).", "",
+          last: list[int], new: dict[int, np.ndarray], logged_episodes: int, step: int) -> str:
+    """Markdown: each checkpoint's logged and new evaluation, then the ratios."""
+    lines = [f"Re-evaluation of `{run}` (the rule up to {step:,} env steps): "
+             f"{len(next(iter(new.values())))} new episodes per checkpoint (the run's own: "
+             f"{logged_episodes}).", "",
              "| env step | role | run's evaluation | new: mean ± std | new: std. error |",
              "|---|---|---|---|---|"]
     for at in sorted(new):
@@ -91,12 +94,14 @@ def table(run: pathlib.Path, logged: dict[int, tuple[float, float]], best: int,
                      f"{returns.mean():.1f} ± {returns.std():.1f} | {error:.1f} |")
     if best in new and all(s in new for s in last):
         own = np.mean([logged[s][0] for s in last]) / logged[best][0]
-        level = np.mean([new[s].mean() for s in last])
+        against_best, against_highest = ratios(new, best, last)
+        low, high = np.percentile(bootstrap(new, best, last), [5, 95], axis=0)
         highest = max(new, key=lambda s: new[s].mean())
         lines += ["", f"Ratio (last three / best): {own:.2f} from the run's evaluations; "
-                      f"from the new ones {level / new[best].mean():.2f} against the run's best "
-                      f"checkpoint and {level / new[highest].mean():.2f} against the highest "
-                      f"of these ({highest:,})."]
+                      f"from the new ones {against_best:.2f} ({low[0]:.2f}-{high[0]:.2f}) "
+                      f"against the run's best checkpoint and {against_highest:.2f} "
+                      f"({low[1]:.2f}-{high[1]:.2f}) against the highest of these "
+                      f"({highest:,}); 90 % bootstrap intervals."]
     return "\n".join(lines) + "\n"
 
 
@@ -111,8 +116,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 2:
         parser.error(f"--episodes {args.episodes}: needs 2 or more (a standard error)")
-    if not (args.run / "metrics.jsonl").is_file():
-        parser.error(f"{args.run}: no metrics.jsonl (not a run folder)")
+    for name in ("metrics.jsonl", "config.yaml"):
+        if not (args.run / name).is_file():
+            parser.error(f"{args.run}: no {name} (not a run folder)")
+    config = load_config(args.run)
+    if config.variant in STATE_VARIANTS:
+        parser.error(f"{args.run}: variant {config.variant!r} is a state-based run; "
+                     f"this re-evaluates pixel runs only")
     logged = logged_evaluations(args.run)
     try:
         best, last = rule_steps(logged, args.step)
@@ -126,11 +136,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     unlogged = [s for s in steps if s not in logged]
     if unlogged:
         parser.error(f"--at {', '.join(map(str, unlogged))}: not an evaluation step of the run")
+    action_dim = make_env(config, REEVAL_SEED).action_dim
+    agents = {}
+    for at in steps:  # every checkpoint loaded before any plays: a bad one stops the run here
+        try:
+            agents[at] = load_agent(args.run, action_dim, at)
+        except (RuntimeError, KeyError, ValueError) as error:
+            parser.error(f"checkpoint {at} does not load into this run's networks: "
+                         f"{str(error).splitlines()[0]}")
     new = {}
-    for at in steps:
-        new[at] = play(args.run, at, args.episodes)
+    for at, agent in agents.items():
+        episodes = own_episodes(agent, config, args.episodes, REEVAL_SEED + int(config.seed))
+        new[at] = np.array([float(e["reward"].sum()) for e in episodes])
         print(f"{at:,}: {new[at].mean():.1f} ± {new[at].std():.1f}", file=sys.stderr, flush=True)
-    text = table(args.run, logged, best, last, new, int(load_config(args.run).eval_episodes))
+    text = table(args.run, logged, best, last, new, int(config.eval_episodes), args.step)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.out, text.encode())

@@ -215,9 +215,10 @@ def flat_ratios(level: float, stds: np.ndarray, episodes: int, draws: int = 4000
                 seed: int = 0) -> np.ndarray | None:
     """The ratios (last three / best) of `draws` flat curves: each of the len(stds)
     evaluations drawn as `level` + its standard error (std / sqrt(episodes - 1)) times a
-    standard normal. None where a std is missing or there are fewer than 3 evaluations.
-    Seeded: the same inputs give the same draws."""
-    if len(stds) < 3 or level <= 0 or np.isnan(stds).any():
+    standard normal. None where a std is missing, where an evaluation had one episode (its
+    std of 0 is no measure of noise) or there are fewer than 3 evaluations. Seeded: the same
+    inputs give the same draws."""
+    if len(stds) < 3 or level <= 0 or episodes < 2 or np.isnan(stds).any():
         return None
     errors = stds / np.sqrt(max(episodes - 1, 1))
     curves = level + np.random.default_rng(seed).standard_normal((draws, len(stds))) * errors
@@ -263,7 +264,7 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float 
              "| flat passes | holds |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     held = total = flat = 0
-    all_flat_pass = []  # per run with a verdict and logged stds: the chance a flat curve passes
+    all_flat_pass = []  # per run with a verdict: the chance a flat curve passes (NaN: unknown)
     for run in sorted(runs, key=lambda r: (r.task, r.variant, r.seed)):
         keep = run.steps <= step
         steps, returns = run.steps[keep], run.returns[keep]
@@ -296,9 +297,13 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float 
     if flat:
         lines[-1] += (f" {flat} of them flat: a best under {rise:g} x the first evaluation, "
                       "so the rule passes a run that never rose above its first level.")
-    if all_flat_pass and not np.isnan(all_flat_pass).any():
-        lines[-1] += (f" Were every run flat at its last-three level with its own noise, all "
-                      f"{len(all_flat_pass)} would hold with chance {np.prod(all_flat_pass):.0%}.")
+    known = [c for c in all_flat_pass if not np.isnan(c)]
+    if known:
+        runs_text = ("every run" if len(known) == len(all_flat_pass) else
+                     f"the {len(known)} of {len(all_flat_pass)} runs with a logged std")
+        lines[-1] += (f" Were {runs_text} flat at its last-three level with its own noise, "
+                      f"{'it' if len(known) == 1 else f'all {len(known)}'} would hold with chance "
+                      f"{np.prod(known):.0%}.")
     return "\n".join(lines) + "\n"
 
 

@@ -8,11 +8,12 @@ from dreamer import config as configuration
 from dreamer import report
 
 
-def make_run(root, task, variant, seed, returns, eval_every=100):
+def make_run(root, task, variant, seed, returns, eval_every=100, eval_episodes=1):
     logdir = root / task / variant / f"s{seed}"
     logdir.mkdir(parents=True)
     config = configuration.compose(["defaults", "debug"], variant,
-                                   {"task": task, "seed": seed, "eval_every": eval_every})
+                                   {"task": task, "seed": seed, "eval_every": eval_every,
+                                    "eval_episodes": eval_episodes})
     configuration.save(config, logdir / "config.yaml")
     rows = [{"step": 100 * (i + 1), "eval_return": r} for i, r in enumerate(returns)]
     rows.insert(0, {"step": 50, "train_return": 1.0})
@@ -137,20 +138,26 @@ def test_flat_pass_chance_is_one_without_noise_and_falls_with_it():
 
 
 def test_holds_table_shows_the_noise_floor_where_stds_are_logged(tmp_path):
-    make_run(tmp_path, "dmc_walker_walk", "gru", 0, [100, 160, 120, 125, 118])
-    path = tmp_path / "dmc_walker_walk" / "gru" / "s0" / "metrics.jsonl"
-    rows = [json.loads(line) for line in path.read_text().splitlines()]
-    for row in rows:
-        if "eval_return" in row:
-            row["eval_return_std"] = 50.0
-    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    make_run(tmp_path, "dmc_walker_walk", "gru", 0, [100, 160, 120, 125, 118], eval_episodes=10)
+    make_run(tmp_path, "dmc_walker_walk", "ode", 0, [100, 160, 120, 125, 118])  # 1 episode
+    for variant in ("gru", "ode"):
+        path = tmp_path / "dmc_walker_walk" / variant / "s0" / "metrics.jsonl"
+        rows = [json.loads(line) for line in path.read_text().splitlines()]
+        for row in rows:
+            if "eval_return" in row:
+                row["eval_return_std"] = 50.0
+        path.write_text("".join(json.dumps(r) + "\n" for r in rows))
     runs = report.load_runs(tmp_path)
-    assert runs[0].episodes == 1 and len(runs[0].stds) == 5  # the debug preset's 1 episode
-    floor = report.noise_floor(121.0, np.full(5, 50.0), 1)
-    chance = report.flat_pass_chance(121.0, np.full(5, 50.0), 1)
+    assert [r.episodes for r in runs] == [10, 1] and len(runs[0].stds) == 5
+    floor = report.noise_floor(121.0, np.full(5, 50.0), 10)
+    chance = report.flat_pass_chance(121.0, np.full(5, 50.0), 10)
     text = report.holds_table(runs, step=500)
-    assert f"| 121.0 | 0.76 | {floor:.2f} | {chance:.0%} | **no** |" in text
-    assert f"all 1 would hold with chance {chance:.0%}." in text
+    assert f"| gru | 0 | 5 | 160.0 (200) | 121.0 | 0.76 | {floor:.2f} | {chance:.0%} | **no** |" in text
+    # one episode per evaluation: its std says nothing of the noise
+    assert "| ode | 0 | 5 | 160.0 (200) | 121.0 | 0.76 | – | – | **no** |" in text
+    assert f"the 1 of 2 runs with a logged std flat at its last-three level" in text
+    assert f"it would hold with chance {chance:.0%}." in text
+    assert np.isnan(report.noise_floor(121.0, np.full(5, 50.0), 1))
 
 
 def test_holds_table_marks_a_run_that_never_rose_above_its_first_evaluation(tmp_path):
