@@ -220,7 +220,7 @@ def flat_ratios(level: float, stds: np.ndarray, episodes: int, draws: int = 4000
     inputs give the same draws."""
     if len(stds) < 3 or level <= 0 or episodes < 2 or np.isnan(stds).any():
         return None
-    errors = stds / np.sqrt(max(episodes - 1, 1))
+    errors = stds / np.sqrt(episodes - 1)
     curves = level + np.random.default_rng(seed).standard_normal((draws, len(stds))) * errors
     return curves[:, -3:].mean(axis=1) / np.maximum(curves.max(axis=1), 1e-9)
 
@@ -287,11 +287,12 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float 
         total += reached
         held += reached and ratio >= hold
         flat += reached and ratio >= hold and is_flat
-        floor = noise_floor(last, stds, run.episodes)
-        chance = flat_pass_chance(last, stds, run.episodes, hold)
+        flat_draws = flat_ratios(last, stds, run.episodes)  # one set of draws for both columns
+        chance = float("nan") if flat_draws is None else float((flat_draws >= hold).mean())
         if reached:
             all_flat_pass.append(chance)
-        floor_text = "– | –" if np.isnan(floor) else f"{floor:.2f} | {chance:.0%}"
+        floor_text = ("– | –" if flat_draws is None
+                      else f"{flat_draws.mean():.2f} | {chance:.0%}")
         lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | {verdict} |")
     lines += ["", f"{held} of {total} runs with a verdict hold."]
     if flat:
