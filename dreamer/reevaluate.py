@@ -5,7 +5,7 @@
 
 Issue #18's rule compares the mean of a run's last three evaluations with its best one.
 With 10 episodes per evaluation the best of twenty noisy evaluations lies above the level
-its policy holds (the winner's curse; `dreamer.report.noise_floor`), so a run can fail the
+its policy holds (the winner's curse; `dreamer.holds.noise_floor`), so a run can fail the
 rule by luck alone. Here the checkpoints kept at the run's best evaluation and at its last
 three (up to `--step`; or those of `--at`) each play `--episodes` new episodes under the
 evaluation rule, on an env seeded apart from training's and evaluation's (REEVAL_SEED + the

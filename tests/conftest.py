@@ -1,5 +1,7 @@
-"""Shared fixtures: small configs and synthetic replay batches."""
+"""Shared fixtures: small configs, synthetic replay batches and sweep run folders."""
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pytest
@@ -52,3 +54,24 @@ def random_episode(length: int, action_dim: int = 2, seed: int = 0) -> dict[str,
 @pytest.fixture
 def episode_for():
     return random_episode
+
+
+def sweep_run(root, task: str, variant: str, seed: int, returns, eval_every: int = 100,
+              eval_episodes: int = 1) -> None:
+    """Write a finished-looking run folder `root/task/variant/s<seed>` (debug config and a
+    metrics.jsonl with one evaluation every 100 env steps, at 100, 200, ...), as the sweep
+    lays them out; what `dreamer.report` reads."""
+    logdir = root / task / variant / f"s{seed}"
+    logdir.mkdir(parents=True)
+    config = configuration.compose(["defaults", "debug"], variant,
+                                   {"task": task, "seed": seed, "eval_every": eval_every,
+                                    "eval_episodes": eval_episodes})
+    configuration.save(config, logdir / "config.yaml")
+    rows = [{"step": 100 * (i + 1), "eval_return": r} for i, r in enumerate(returns)]
+    rows.insert(0, {"step": 50, "train_return": 1.0})
+    (logdir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+@pytest.fixture
+def make_run():
+    return sweep_run
