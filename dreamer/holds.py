@@ -17,6 +17,7 @@ import numpy as np
 if TYPE_CHECKING:
     from dreamer.report import RunCurve
 
+
 def flat_ratios(level: float, stds: np.ndarray, episodes: int, draws: int = 4000,
                 seed: int = 0) -> np.ndarray | None:
     """The ratios (last three / best) of `draws` flat curves: each of the len(stds)
