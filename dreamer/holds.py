@@ -32,13 +32,23 @@ def flat_ratios(level: float, stds: np.ndarray, episodes: int, draws: int = 4000
     return curves[:, -3:].mean(axis=1) / np.maximum(curves.max(axis=1), 1e-9)
 
 
+def flat_stats(level: float, stds: np.ndarray, episodes: int, hold: float = 0.8,
+               draws: int = 4000, seed: int = 0) -> tuple[float, float]:
+    """The noise floor and the flat-pass chance from one set of `flat_ratios` draws: the mean
+    ratio of flat curves at `level` with the run's evaluation noise, and the share of them
+    whose ratio reaches `hold`. (NaN, NaN) where a std is missing."""
+    ratios = flat_ratios(level, stds, episodes, draws, seed)
+    if ratios is None:
+        return float("nan"), float("nan")
+    return float(ratios.mean()), float((ratios >= hold).mean())
+
+
 def noise_floor(level: float, stds: np.ndarray, episodes: int, draws: int = 4000,
                 seed: int = 0) -> float:
     """The mean ratio (last three / best) of a flat curve at `level` with the run's
     evaluation noise (`flat_ratios`). 1.0 without noise; below 1 because the best of several
     noisy evaluations is above `level`. NaN where a std is missing."""
-    ratios = flat_ratios(level, stds, episodes, draws, seed)
-    return float("nan") if ratios is None else float(ratios.mean())
+    return flat_stats(level, stds, episodes, draws=draws, seed=seed)[0]
 
 
 def flat_pass_chance(level: float, stds: np.ndarray, episodes: int, hold: float = 0.8,
@@ -46,8 +56,7 @@ def flat_pass_chance(level: float, stds: np.ndarray, episodes: int, hold: float 
     """The chance that a flat curve at `level`, with the run's evaluation noise, passes the
     rule (ratio >= `hold`): how often a run that neither rises nor falls would be called
     held. NaN where a std is missing."""
-    ratios = flat_ratios(level, stds, episodes, draws, seed)
-    return float("nan") if ratios is None else float((ratios >= hold).mean())
+    return flat_stats(level, stds, episodes, hold, draws, seed)[1]
 
 
 def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float = 1.25) -> str:
@@ -94,12 +103,10 @@ def holds_table(runs: list[RunCurve], step: int, hold: float = 0.8, rise: float 
         total += reached
         held += reached and ratio >= hold
         flat += reached and ratio >= hold and is_flat
-        flat_draws = flat_ratios(last, stds, run.episodes)  # one set of draws for both columns
-        chance = float("nan") if flat_draws is None else float((flat_draws >= hold).mean())
+        floor, chance = flat_stats(last, stds, run.episodes, hold)
         if reached:
             all_flat_pass.append(chance)
-        floor_text = ("– | –" if flat_draws is None
-                      else f"{flat_draws.mean():.2f} | {chance:.0%}")
+        floor_text = "– | –" if np.isnan(floor) else f"{floor:.2f} | {chance:.0%}"
         lines.append(head + f"{last:.1f} | {ratio:.2f} | {floor_text} | {verdict} |")
     lines += ["", f"{held} of {total} runs with a verdict hold."]
     if flat:
