@@ -20,7 +20,13 @@ defaults:
                             # whose gradient is zero decay into them, and each op on one is
                             # many times slower); changes no result above 1e-38
   # Environment
-  action_repeat: 2
+  action_repeat: 2          # the training repeat: physics steps per agent step. Time is data:
+                            # a step at repeat r lasts r x the task's control timestep (fixed
+                            # per DMC task), so the cells get dt = r / action_repeat training
+                            # intervals (1 at the training repeat: the path as before)
+  train_repeats: ""         # repeats that episodes are collected at, in turn, e.g. "1,4"
+                            # ("": action_repeat only); env steps count physics steps
+  eval_repeat: 0            # the acting repeat of evaluation and of imagination (0: action_repeat)
   time_limit: 1000          # env steps per episode
   image_size: 64
   render_quality: paper     # paper: MuJoCo defaults | fast: no shadows, no multisampling
@@ -60,7 +66,8 @@ defaults:
   ode_steps: 1              # fixed-step methods: steps per interval
   ode_rtol: 0.001           # adaptive methods
   ode_atol: 0.0001
-  ode_tau: 1.0              # integration interval per RSSM step
+  ode_tau: 1.0              # the one time constant: the ODE's integration time of one step
+                            # at the training repeat (a step of dt intervals: tau x dt)
   ode_adjoint: false        # odeint_adjoint: O(1) memory, slower
   ode_backend: native       # native: own dopri5 / fixed-step loops (odeint's steps, fewer ops) | torchdiffeq: odeint always
                             # | torchode: torchode's dopri5, a step size per sample

@@ -92,6 +92,42 @@ def compose(names: Sequence[str], variant: str | None = None,
     return config
 
 
+def training_repeats(config: Config) -> list[int]:
+    """The action repeats episodes are collected at, in turn (`train_repeats`, "": just
+    `action_repeat`); ConfigError for anything but positive integers separated by commas."""
+    text = str(config.train_repeats).strip()
+    if not text:
+        return [config.action_repeat]
+    try:
+        repeats = [int(part) for part in text.split(",")]
+    except ValueError:
+        repeats = []
+    if not repeats or min(repeats) < 1:
+        raise ConfigError(f"train_repeats={config.train_repeats!r} is not allowed; allowed: "
+                          f"\"\" (action_repeat only) or action repeats >= 1 separated by "
+                          f"commas, e.g. \"1,4\"")
+    return repeats
+
+
+def check_repeats(config: Config) -> None:
+    """`train_repeats`, `eval_repeat` and the episode length at the longest repeat."""
+    repeats = training_repeats(config)
+    if config.eval_repeat < 0:
+        raise ConfigError(f"eval_repeat={config.eval_repeat!r} must be >= 0 (0: action_repeat)")
+    if config.variant in STATE_VARIANTS and (config.train_repeats or config.eval_repeat):
+        raise ConfigError(f"train_repeats={config.train_repeats!r}, eval_repeat="
+                          f"{config.eval_repeat!r}: state variant {config.variant!r} repeats "
+                          f"no actions; use \"\" and 0")
+    longest = max(repeats + [config.action_repeat, config.eval_repeat])
+    episode_steps = config.time_limit // longest
+    if config.batch_length > episode_steps + 1:
+        which = "action_repeat" if longest == config.action_repeat else "the longest repeat"
+        raise ConfigError(
+            f"batch_length={config.batch_length} exceeds the episode length "
+            f"({episode_steps} agent steps + 1 = time_limit {config.time_limit} / "
+            f"{which} {longest} + 1)")
+
+
 def validate(config: Config) -> None:
     """Choices, ranges and cross-key constraints."""
     for key, allowed in CHOICES.items():
@@ -135,12 +171,7 @@ def validate(config: Config) -> None:
     if config.image_size != 64:
         raise ConfigError(f"image_size={config.image_size} is not supported; the conv "
                           f"encoder and decoder are built for 64")
-    episode_steps = config.time_limit // config.action_repeat
-    if config.batch_length > episode_steps + 1:
-        raise ConfigError(
-            f"batch_length={config.batch_length} exceeds the episode length "
-            f"({episode_steps} agent steps + 1 = time_limit {config.time_limit} / "
-            f"action_repeat {config.action_repeat} + 1)")
+    check_repeats(config)
     if config.ode_field == "hamiltonian" and config.ode_dof == 0 and config.deter % 2:
         raise ConfigError(f"deter={config.deter} must be even for ode_field=hamiltonian "
                           f"(h = (q, p)), or set ode_dof")

@@ -1,7 +1,9 @@
 """Environment wrappers: action repeat, actions in [-1, 1], time limit.
 
 Each wraps an env with `reset() -> obs` and `step(action, render=True) -> (obs, reward,
-done, info)`, and passes other attributes through.
+done, info)`, and passes other attributes through (so `env.action_repeat` is the repeat of
+a wrapped pixel task). `set_action_repeat` changes the repeat of a wrapped env between
+episodes, keeping its physics and its task's random stream.
 """
 from __future__ import annotations
 
@@ -33,6 +35,11 @@ class ActionRepeat(Wrapper):
     def __init__(self, env: Any, amount: int) -> None:
         super().__init__(env)
         self.amount = amount
+
+    @property
+    def action_repeat(self) -> int:
+        """Physics steps per agent step: what an episode of this env records."""
+        return self.amount
 
     def step(self, action: np.ndarray, render: bool = True):
         total = 0.0
@@ -72,3 +79,20 @@ class TimeLimit(Wrapper):
         obs, reward, done, info = self.env.step(action, render)
         self._step += 1
         return obs, reward, done or self._step >= self.duration, info
+
+
+def set_action_repeat(env: Any, amount: int, time_limit: int) -> None:
+    """Make a wrapped env (`envs.make_env`) repeat each action `amount` times and end its
+    episodes after `time_limit // amount` agent steps (the same physical duration), from
+    its next reset on. Raises ValueError if the chain has no ActionRepeat or TimeLimit."""
+    found: dict[type, Wrapper] = {}
+    layer = env
+    while isinstance(layer, Wrapper):
+        found.setdefault(type(layer), layer)
+        layer = layer.env
+    if ActionRepeat not in found or TimeLimit not in found:
+        raise ValueError(f"{type(env).__name__} has no ActionRepeat and TimeLimit wrappers")
+    if amount < 1:
+        raise ValueError(f"action repeat {amount!r} must be >= 1")
+    found[ActionRepeat].amount = amount
+    found[TimeLimit].duration = time_limit // amount

@@ -136,8 +136,11 @@ class Dreamer(nn.Module):
 
     @torch.no_grad()
     def act(self, image: torch.Tensor, state: tuple[State, torch.Tensor] | None,
-            explore: bool) -> tuple[torch.Tensor, tuple[State, torch.Tensor]]:
-        """image: uint8 [N, 3, 64, 64]; state: (latent, previous action) or None at reset.
+            explore: bool, dt: float | None = None
+            ) -> tuple[torch.Tensor, tuple[State, torch.Tensor]]:
+        """image: uint8 [N, 3, 64, 64]; state: (latent, previous action) or None at reset;
+        dt: the interval since the previous frame in training intervals (acting at repeat r:
+        r / action_repeat; None: 1, the training repeat).
 
         Returns actions [N, A] in [-1, 1] (sampled plus Gaussian noise `expl_noise` when
         exploring, else the rule `eval_action` of EVAL_ACTIONS) and the next state.
@@ -149,7 +152,9 @@ class Dreamer(nn.Module):
         latent, action = state
         # fp32 even with precision bf16: at a few frames per call bf16 only adds per-op cost.
         embed = self.world_model.encoder(preprocess(image))
-        latent = rssm.obs_step(latent, action, embed)
+        steps = None if dt is None else torch.full((image.shape[0],), float(dt),
+                                                   device=self.device)
+        latent = rssm.obs_step(latent, action, embed, steps)
         dist = self.behavior.actor(RSSM.feat(latent))
         if explore:
             action = dist.rsample()[0]

@@ -1,6 +1,10 @@
 """Behaviour learning in imagination: actor and value trained on latent rollouts.
 
 Shapes: H = horizon, N = number of start states (B * T of the replay batch).
+
+Imagination runs at the acting interval (`imagination_interval`): dt training intervals per
+step, each earning dt x the reward head's rate, discounted by gamma^dt; at the training
+repeat (dt None) everything is computed as before time became data.
 """
 from __future__ import annotations
 
@@ -40,22 +44,33 @@ def mean_gain(mean: torch.Tensor, action: torch.Tensor, mean_scale: float) -> to
     return ((1 - action.square()) * (1 - (mean / mean_scale).square())).mean()
 
 
-def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State, horizon: int
+def imagination_interval(config: Any) -> float | None:
+    """The interval of one imagined step, in training intervals: the acting repeat
+    (`eval_repeat`, 0: `action_repeat`) / `action_repeat`; None when they are equal."""
+    acting = config.eval_repeat or config.action_repeat
+    return None if acting == config.action_repeat else acting / config.action_repeat
+
+
+def imagine_ahead(rssm: RSSM, actor: ActionHead, start: State, horizon: int,
+                  dt: float | None = None
                   ) -> tuple[State, torch.Tensor, torch.Tensor, TanhNormal]:
     """Roll the prior forward `horizon` steps from `start` [N, ...] with actions from the
-    actor (on stop-gradient features, reparameterised).
+    actor (on stop-gradient features, reparameterised), each step over `dt` training
+    intervals (None: 1).
 
     Returns the imagined states [H, N, ...], the actions [H, N, A], their log-densities
     [H, N], and the actor's distribution at the start states (mean and std before tanh,
     [N, A], detached): diagnostics that cost no extra actor pass.
     """
     states, actions, log_probs, state, start_dist = [], [], [], start, None
+    steps = None if dt is None else torch.full(start.deter.shape[:1], float(dt),
+                                               device=start.deter.device)
     for _ in range(horizon):
         dist = actor(RSSM.feat(state).detach())
         action, log_prob = dist.rsample()
         if start_dist is None:
             start_dist = TanhNormal(dist.mean.detach(), dist.std.detach())
-        state = rssm.img_step(state, action)
+        state = rssm.img_step(state, action, steps)
         states.append(state)
         actions.append(action)
         log_probs.append(log_prob)
@@ -74,6 +89,9 @@ class ActorCritic(nn.Module):
         self.value = DenseHead(feat_size, config.units, config.value_layers)
         self.objective = objective
         self.horizon, self.gamma, self.lambda_ = config.horizon, config.gamma, config.lambda_
+        self.dt = imagination_interval(config)  # None: imagination at the training interval
+        if self.dt is not None:  # per imagined step: gamma per training interval, dt of them
+            self.gamma = config.gamma ** self.dt
         # What the lambda-return bootstraps on: the value net itself (DreamerV1, 0) or a copy
         # refreshed every `value_target_every` updates (DreamerV2's slow critic, 100).
         self.target_every = config.value_target_every
@@ -118,9 +136,11 @@ class ActorCritic(nn.Module):
         """
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
         imagined, actions, action_log_prob, start_dist = imagine_ahead(rssm, self.actor, start,
-                                                                        self.horizon)
+                                                                        self.horizon, self.dt)
         feat = RSSM.feat(imagined)
         reward = reward_head(feat).float()
+        if self.dt is not None:  # the head's rate over the step's dt training intervals
+            reward = reward * self.dt
         value, returns = self.lambda_returns(feat, reward)
         discount = torch.full_like(reward[:-1], self.gamma)
         weight = torch.cumprod(torch.cat([torch.ones_like(discount[:1]), discount[:-1]], 0),

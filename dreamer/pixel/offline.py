@@ -23,7 +23,9 @@ def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int
                       parts: Sequence[str] = (), probe: Callable[[WorldModel, int], None] | None = None,
                       probe_every: int = 0, label: str = "") -> tuple[WorldModel, float]:
     """Train a fresh world model (optionally starting `parts` from `init`) for `updates`;
-    with a `label`, print the loss and the elapsed time ten times along the way."""
+    with a `label`, print the loss and the elapsed time ten times along the way. Episodes
+    may mix action repeats (their recorded `repeat`; none: `config.action_repeat`): batches
+    then carry dt (`dreamer.pixel.replay.sample_chunks`)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = WorldModel(config, action_dim).to(device)
@@ -38,7 +40,8 @@ def train_world_model(config: Any, episodes: list[dict], updates: int, seed: int
     for update in range(updates):
         if probe and probe_every and update % probe_every == 0:
             probe(model, update)
-        batch = to_device(sample_chunks(episodes, config.batch_size, config.batch_length, rng), device)
+        batch = to_device(sample_chunks(episodes, config.batch_size, config.batch_length, rng,
+                                        config.action_repeat), device)
         with autocast:
             loss, _, _ = model.loss(batch)
         optimizer.zero_grad(set_to_none=True)

@@ -15,7 +15,10 @@ Policy = Callable[[np.ndarray, Any], tuple[np.ndarray, Any]]
 def run_episode(env: Any, policy: Policy, render: bool = True,
                 after_step: Callable[[Any], None] | None = None) -> dict[str, np.ndarray]:
     """One episode as arrays of length L + 1 (see `dreamer.pixel.replay`); policy(image, state).
-    `after_step(env)`, if given, is called after the reset and after each step."""
+    `after_step(env)`, if given, is called after the reset and after each step. A wrapped
+    pixel task's episode records its action repeat (`repeat` [L + 1]); a bare env's does not.
+    """
+    repeat = getattr(env, "action_repeat", None)
     obs = env.reset()
     images, actions, rewards = [obs["image"]], [np.zeros(env.action_dim, np.float32)], [0.0]
     state, done = None, False
@@ -29,16 +32,20 @@ def run_episode(env: Any, policy: Policy, render: bool = True,
         rewards.append(reward)
         if after_step:
             after_step(env)
-    return {"image": np.stack(images), "action": np.stack(actions).astype(np.float32),
-            "reward": np.asarray(rewards, np.float32)}
+    episode = {"image": np.stack(images), "action": np.stack(actions).astype(np.float32),
+               "reward": np.asarray(rewards, np.float32)}
+    if repeat is not None:
+        episode["repeat"] = np.full(len(rewards), repeat, np.int32)
+    return episode
 
 
-def actor_policy(agent: Any, explore: bool) -> Policy:
+def actor_policy(agent: Any, explore: bool, dt: float | None = None) -> Policy:
     """`run_episode`'s policy from a Dreamer agent: one uint8 frame in, one action out
-    (exploring, or the evaluation rule)."""
+    (exploring, or the evaluation rule); the filter steps over `dt` training intervals per
+    agent step (None: 1, the training repeat; see `Dreamer.act`)."""
     def policy(image: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
         image = torch.from_numpy(image)[None].to(agent.device)
-        action, state = agent.act(image, state, explore)
+        action, state = agent.act(image, state, explore, dt)
         return action[0].float().cpu().numpy(), state
     return policy
 

@@ -4,6 +4,10 @@ Everything happens at episode boundaries, so a checkpoint never holds a half epi
 The replay on disk is the record of collected env steps: on restart, `step` is read from
 it, and the updates and evaluations that the schedule owes at that step are run (so a
 checkpoint older than the replay catches up instead of losing work).
+
+Episodes are collected at the `train_repeats` in turn (the next one is picked by the number
+of stored episodes, so a resume continues the cycle) and evaluated at `eval_repeat`; the
+agent filters at each episode's interval (dt = repeat / action_repeat).
 """
 from __future__ import annotations
 
@@ -21,10 +25,11 @@ from dreamer import config as configuration
 from dreamer.common.torch_setup import NonFiniteError, fast_bf16, resolve_device
 from dreamer.pixel.agent import Dreamer, actor_lr_at
 from dreamer.pixel.behavior import imagine_ahead
+from envs.wrappers import set_action_repeat
 from dreamer.common.crashpoints import crashpoint
 from dreamer.common.memory import keep_freed_memory
 from dreamer.common.logger import LoggedRun
-from dreamer.pixel.replay import Replay
+from dreamer.pixel.replay import REPEAT, Replay, episode_frames
 from dreamer.pixel.rollout import Policy, actor_policy, return_to_go, run_episode
 from envs import make_env
 
@@ -57,6 +62,9 @@ class Trainer(LoggedRun):
         torch.set_flush_denormal(bool(config.flush_denormal))
         self.env = make_env(config, config.seed)
         self.eval_env = make_env(config, config.seed + 10_000)
+        self.repeats = configuration.training_repeats(config)
+        if config.eval_repeat and config.eval_repeat != config.action_repeat:
+            set_action_repeat(self.eval_env, config.eval_repeat, config.time_limit)
         self.env.reset()  # renders once: a broken GL setup fails here, before any write
         self.agent = Dreamer(config, self.env.action_dim, self.device)  # also before any write
         config["precision"] = self.agent.precision  # auto resolved: config.yaml says what ran
@@ -65,7 +73,9 @@ class Trainer(LoggedRun):
                   f"(on CPU: no AVX-512/AMX): slower than --precision 32 or auto", file=sys.stderr)
         self.logdir.mkdir(parents=True, exist_ok=True)
         configuration.save(config, self.logdir / "config.yaml")
-        self.replay = Replay(self.logdir / "replay", config.replay_ram_steps)
+        self.replay = Replay(self.logdir / "replay", config.replay_ram_steps,
+                             config.action_repeat)
+        self.prepare_collection()
         self.counters = {"updates": 0, "last_eval": 0, "last_log": 0, "last_video": 0,
                          "last_checkpoint": 0}
         saved = checkpoint.load(self.logdir / "checkpoint.pt")
@@ -78,7 +88,7 @@ class Trainer(LoggedRun):
                     f"({str(error).splitlines()[0]}); use another --logdir") from None
             self.counters.update(saved["counters"])
             checkpoint.restore_rngs(saved["rngs"], self.rng, self.envs())
-        self.step = self.replay.total_steps * config.action_repeat
+        self.step = self.replay.total_frames
         self.apply_actor_lr()
         # Rows up to the checkpoint's step were logged before it was saved: keep them (a
         # finished run extended to more steps keeps its last evaluation). Rows after it came
@@ -111,14 +121,27 @@ class Trainer(LoggedRun):
     def collect(self, policy: Policy) -> None:
         start = time.time()
         episode = run_episode(self.env, policy)
-        steps = (len(episode["reward"]) - 1) * self.config.action_repeat
+        steps = episode_frames(episode, self.config.action_repeat)
         self._returns["collect_fps"] = steps / max(time.time() - start, 1e-9)
         crashpoint("collect")
         self.replay.add(episode)
+        self.prepare_collection()
         self.step += steps
         self._returns["train_return"] = float(episode["reward"].sum())
         self._returns["train_length"] = float(len(episode["reward"]) - 1)
         self.log_if_due()
+
+    def prepare_collection(self) -> None:
+        """Set the training env to the repeat of the next episode: the `train_repeats` in
+        turn, by the number of episodes stored (a no-op at a single repeat)."""
+        repeat = self.repeats[self.replay.total_episodes % len(self.repeats)]
+        if self.env.action_repeat != repeat:
+            set_action_repeat(self.env, repeat, self.config.time_limit)
+
+    def interval(self, repeat: int) -> float | None:
+        """dt of a step at action repeat `repeat`, in training intervals (None: 1)."""
+        action_repeat = self.config.action_repeat
+        return None if repeat == action_repeat else repeat / action_repeat
 
     def train_phase(self) -> None:
         """Run the updates the schedule owes now; log their mean metrics at this step."""
@@ -185,7 +208,9 @@ class Trainer(LoggedRun):
         # states 1..L with the rewards they came with: a state's own reward counts in its
         # value, as in imagination's lambda-return (value[t] ~ reward[t] + gamma value[t + 1])
         reward = episode["reward"][1:]
-        gamma, length = float(config.gamma), len(reward)
+        # an episode at another repeat: its steps last dt training intervals (gamma^dt each)
+        dt = self.interval(int(episode[REPEAT][-1])) if REPEAT in episode else None
+        gamma, length = float(config.gamma) ** (dt or 1), len(reward)
         last = length - int(np.ceil(np.log(0.05) / np.log(gamma))) if gamma < 1 else length
         last = min(last, length - self.agent.behavior.horizon)  # room for the imagined steps
         if last <= context:
@@ -196,11 +221,13 @@ class Trainer(LoggedRun):
             post = model.observe_episode(episode)
             feat = model.rssm.feat(post)[0, 1:][context:last]
             value = behavior.value(feat).float().cpu().numpy()
-            priced = model.reward(feat).float().cpu().numpy()
+            priced = model.reward(feat).float().cpu().numpy() * (dt or 1)  # per step
             start = post.map(lambda x: x[0, 1:][context:last])
             with torch.random.fork_rng(devices=[]):
-                imagined = imagine_ahead(model.rssm, behavior.actor, start, behavior.horizon)[0]
+                imagined = imagine_ahead(model.rssm, behavior.actor, start, behavior.horizon,
+                                         dt)[0]
             imagined_reward = model.reward(model.rssm.feat(imagined)).float().cpu().numpy()
+            imagined_reward = imagined_reward if dt is None else imagined_reward * dt
         steps = imagined_reward.shape[0]  # [H, N]: the rewards of steps t + 1 .. t + H
         weights = gamma ** np.arange(steps)
         real = np.stack([reward[context + 1 + k:last + 1 + k] for k in range(steps)])
@@ -258,7 +285,10 @@ class Trainer(LoggedRun):
         return self.rng.uniform(-1, 1, self.env.action_dim).astype(np.float32), None
 
     def agent_policy(self, explore: bool) -> Policy:
-        return actor_policy(self.agent, explore)
+        """The agent acting in the training env (exploring) or the evaluation env, at that
+        env's current repeat."""
+        env = self.env if explore else self.eval_env
+        return actor_policy(self.agent, explore, self.interval(env.action_repeat))
 
     # -- logging --------------------------------------------------------------------------
     def log_if_due(self) -> None:

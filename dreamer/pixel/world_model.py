@@ -1,4 +1,12 @@
-"""The world model: encoder, RSSM, image decoder and reward head, and its loss."""
+"""The world model: encoder, RSSM, image decoder and reward head, and its loss.
+
+Time is data: a batch may carry dt [B, T], each step's interval in units of the training
+interval (`dreamer.pixel.replay.intervals`; absent: every step at the training repeat, the
+training path as before). The RSSM filters and imagines over those intervals, and the
+reward head predicts the reward per training interval (a rate): a step of dt intervals
+earns dt times the head, so the target is the step's reward / dt, and predictions are
+given back per step (head x dt).
+"""
 from __future__ import annotations
 
 from typing import Any
@@ -7,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from dreamer.pixel.replay import REPEAT, intervals
 from models import RSSM, ConvDecoder, ConvEncoder, DenseHead, State, make_cell
 from models.rssm import gaussian_kl
 
@@ -66,22 +75,27 @@ class WorldModel(nn.Module):
         self.decoder = ConvDecoder(self.rssm.feat_size, config.cnn_depth)
         self.reward = DenseHead(self.rssm.feat_size, config.units, config.reward_layers)
         self.free_nats, self.kl_scale = config.free_nats, config.kl_scale
+        self.action_repeat = config.action_repeat  # the training repeat: dt = repeat / this
 
     def loss(self, batch: dict[str, torch.Tensor]
              ) -> tuple[torch.Tensor, State, dict[str, torch.Tensor]]:
-        """batch: image uint8 [B, T, 3, 64, 64], action [B, T, A], reward [B, T].
+        """batch: image uint8 [B, T, 3, 64, 64], action [B, T, A], reward [B, T], and
+        optionally dt [B, T] (the steps' intervals; absent: all 1, the training path).
 
         Returns the loss (a scalar), the posterior states [B, T, ...] and detached metrics.
-        Log-likelihoods are of unit-variance Normals, up to their constant.
+        Log-likelihoods are of unit-variance Normals, up to their constant; the reward's is
+        of the reward per training interval (reward / dt).
         """
         image = preprocess(batch["image"])
         embed = self.encoder(image)
+        dt = batch.get("dt")
         with self.rssm.cell.regularising():  # an ODE cell's ode_reg_* penalties, if on
-            post, prior = self.rssm.observe(embed, batch["action"])
+            post, prior = self.rssm.observe(embed, batch["action"], dt=dt)
         feat = self.rssm.feat(post)
         frames = image.shape[0] * image.shape[1]
         image_nll = 0.5 * SquaredError.apply(self.decoder(feat), image) / frames
-        reward_nll = 0.5 * (self.reward(feat).float() - batch["reward"]).square().mean()
+        target = batch["reward"] if dt is None else batch["reward"] / dt
+        reward_nll = 0.5 * (self.reward(feat).float() - target).square().mean()
         kl = gaussian_kl(post, prior).mean()
         loss = self.kl_scale * torch.clamp(kl, min=self.free_nats) + image_nll + reward_nll
         loss = loss + self.rssm.cell.penalty()
@@ -94,25 +108,41 @@ class WorldModel(nn.Module):
 
     def observe_episode(self, episode: dict[str, np.ndarray]) -> State:
         """The posterior states [1, L + 1, ...] of one whole episode (image uint8
-        [L + 1, 3, 64, 64], action [L + 1, A]), filtered from its first frame on the
-        model's device; under the caller's grad mode and autocast."""
+        [L + 1, 3, 64, 64], action [L + 1, A], and its recorded `repeat` if any: the filter
+        steps over its intervals), filtered from its first frame on the model's device;
+        under the caller's grad mode and autocast."""
         device = next(self.parameters()).device
         image = torch.as_tensor(episode["image"], device=device)[None]
         action = torch.as_tensor(episode["action"], dtype=torch.float32, device=device)[None]
-        post, _ = self.rssm.observe(self.encoder(preprocess(image)), action)
+        dt = self.episode_intervals(episode)
+        post, _ = self.rssm.observe(self.encoder(preprocess(image)), action,
+                                    dt=None if dt is None else dt[None])
         return post
+
+    def episode_intervals(self, episode: dict[str, np.ndarray]) -> torch.Tensor | None:
+        """dt [L + 1] of an episode on the model's device, from its recorded repeat; None
+        for an episode at the training repeat or without a recorded repeat."""
+        if REPEAT not in episode:
+            return None
+        dt = intervals(episode[REPEAT], self.action_repeat)
+        return None if dt is None else torch.as_tensor(dt, device=next(self.parameters()).device)
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], context: int = 5
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         """Filter the first `context` frames, then predict the rest open-loop from the
-        batch's actions. Returns images [B, T, 3, 64, 64] in [-0.5, 0.5] (reconstructions,
-        then predictions) and rewards [B, T], fp32."""
+        batch's actions (over the batch's intervals dt [B, T] if it has them). Returns
+        images [B, T, 3, 64, 64] in [-0.5, 0.5] (reconstructions, then predictions) and
+        rewards per step [B, T] (head x dt), fp32."""
+        dt = batch.get("dt")
         embed = self.encoder(preprocess(batch["image"][:, :context]))
-        post, _ = self.rssm.observe(embed, batch["action"][:, :context])
-        prior = self.rssm.imagine(batch["action"][:, context:], post.map(lambda x: x[:, -1]))
+        post, _ = self.rssm.observe(embed, batch["action"][:, :context],
+                                    dt=None if dt is None else dt[:, :context])
+        prior = self.rssm.imagine(batch["action"][:, context:], post.map(lambda x: x[:, -1]),
+                                  dt=None if dt is None else dt[:, context:])
         feat = torch.cat([self.rssm.feat(post), self.rssm.feat(prior)], 1)
-        return self.decoder(feat).float(), self.reward(feat).float()
+        reward = self.reward(feat).float()
+        return self.decoder(feat).float(), reward if dt is None else reward * dt
 
     @torch.no_grad()
     def open_loop(self, batch: dict[str, torch.Tensor], context: int = 5) -> torch.Tensor:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
 import json
 import pathlib
 import sys
@@ -32,38 +31,13 @@ from dreamer.common.torch_setup import resolve_device
 from dreamer.common.memory import keep_freed_memory
 from dreamer.common.checkpoint import atomic_write
 from dreamer.pixel.offline import to_device, train_world_model
-from dreamer.pixel.replay import load_episode, save_episode
-from dreamer.pixel.rollout import run_episode
 from dreamer.pixel.world_model import WorldModel, preprocess
-from envs import make_env
+from dreamer.studies.wmdata import eval_windows, load_dataset, write_csv
 from models.rssm import gaussian_kl
 
 HORIZONS = (1, 5, 15, 45)
 CONTEXT = 5
 BASELINES = ("copy_last", "mean_image")  # see baseline_errors
-SPLIT_SEEDS = {"train": 100_000, "test": 200_000}  # disjoint env seeds per split
-
-
-def load_dataset(config: Any, cache: pathlib.Path, split: str, count: int) -> list[dict]:
-    """`count` random-policy episodes of the split, collected once and cached as .npz."""
-    folder = cache / f"{config.task}_t{config.time_limit}_r{config.action_repeat}" / split
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = sorted(folder.glob("*.npz"))
-    for index in range(len(paths), count):
-        seed = SPLIT_SEEDS[split] + index
-        env = make_env(config, seed)
-        rng = np.random.default_rng(seed)
-        policy = lambda image, state: (rng.uniform(-1, 1, env.action_dim).astype(np.float32), None)
-        save_episode(folder, index, run_episode(env, policy))
-    episodes = [load_episode(p) for p in sorted(folder.glob("*.npz"))[:count]]
-    return [e for e in episodes if e is not None]
-
-
-def eval_windows(episodes: list[dict], length: int) -> dict[str, np.ndarray]:
-    """Non-overlapping windows of `length` steps from every test episode: [W, length, ...]."""
-    chunks = [{k: v[s:s + length] for k, v in e.items()}
-              for e in episodes for s in range(0, len(e["reward"]) - length + 1, length)]
-    return {k: np.stack([c[k] for c in chunks]) for k in chunks[0]}
 
 
 def prediction_errors(pred_image: torch.Tensor, true_image: torch.Tensor,
@@ -107,15 +81,6 @@ def baseline_errors(train: list[dict], windows: dict[str, torch.Tensor]) -> dict
 def make_config(args: argparse.Namespace, cell: str, task: str, **overrides: Any) -> Any:
     return configuration.compose(args.configs, cell,
                                  {**args.overrides, "task": task, **overrides})
-
-
-def write_csv(rows: list[dict], path: pathlib.Path) -> None:
-    keys = list(dict.fromkeys(k for row in rows for k in row))
-    text = io.StringIO()
-    writer = csv.DictWriter(text, keys)
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write(path, text.getvalue())
 
 
 def write_markdown(rows: list[dict], group: Sequence[str], path: pathlib.Path) -> str:

@@ -65,3 +65,22 @@ def test_invalid_gl_backend_is_a_clear_error():
     assert result.returncode != 0
     assert "RenderingError" in result.stderr and "MUJOCO_GL" in result.stderr
     assert "osmesa" in result.stderr and "egl" in result.stderr
+
+
+def test_set_action_repeat_keeps_the_physical_duration():
+    from envs.wrappers import set_action_repeat
+    config = configuration.compose(["defaults", "debug"], None, {"time_limit": 24})
+    env = make_env(config, seed=0)
+    assert env.action_repeat == config.action_repeat == 2
+    for repeat in (1, 3, 8):
+        set_action_repeat(env, repeat, config.time_limit)
+        assert env.action_repeat == repeat
+        env.reset()
+        start, steps, done = env.physics.data.time, 0, False
+        while not done:
+            done = env.step(np.zeros(1, np.float32))[2]
+            steps += 1
+        assert steps == 24 // repeat
+        assert round((env.physics.data.time - start) / env.physics.timestep()) == 24
+    with pytest.raises(ValueError, match="no ActionRepeat"):
+        set_action_repeat(DMCEnv("dmc_cartpole_balance", 64, seed=0), 2, 24)
