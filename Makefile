@@ -29,7 +29,7 @@ test: install
 # the other pixel variants at DreamerV1's sizes and more rounds.
 bench: install
 	$(PY) bench/bench.py --headline
-	OMP_NUM_THREADS=1 $(PY) bench/bench_state.py --rounds 3 --steps 300
+	OMP_NUM_THREADS=1 $(PY) bench/bench_state.py --headline --rounds 3 --steps 300 --warmup 1500
 
 bench-full: install
 	$(PY) bench/bench.py

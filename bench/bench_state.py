@@ -20,8 +20,11 @@ cell's function evaluations per ODE call (training forward and imagined steps) a
 the trained model, per call at a few tolerances (NFE - 2 = 6 x accepted dopri5 steps,
 plus rejected ones).
 
-    python bench/bench_state.py [--steps 500] [--warmup 3000] [--update-after 1000] [--rounds 6]
-                                [--out bench/results_state.json]
+`--headline` (what `make bench` runs) times only the rows of HEADLINE and the population;
+`make bench-full` times every row.
+
+    python bench/bench_state.py [--headline] [--steps 500] [--warmup 3000] [--update-after 1000]
+                                [--rounds 6] [--out bench/results_state.json]
 """
 from __future__ import annotations
 
@@ -219,6 +222,71 @@ def nfe_profile(trainer: Any) -> dict[str, Any]:
     return out
 
 
+# name -> (variant, overrides); HEADLINE: the rows `make bench` times (the rest: make bench-full)
+OURS = {
+    "sac": ("sac", {}),
+    "noda_sac": ("noda_sac", {}),
+    "sac_no_flush": ("sac", {"flush_denormal": False}),
+    # where noda_sac's time goes: SAC alone at its batch (256), and AE-SAC (no ODE)
+    "sac_batch256": ("sac", {"mf_batch_size": 256}),
+    "ae_sac": ("ae_sac", {}),
+    # the option: one rk4 step over tau (4 NFE per call instead of dopri5's ~20)
+    "noda_sac_rk4": ("noda_sac", {"ode_method": "rk4"}),
+    # the default native dopri5 against torchdiffeq's odeint (the same steps) and torchode
+    "noda_sac_odeint": ("noda_sac", {"ode_backend": "torchdiffeq"}),
+    "noda_sac_torchode": ("noda_sac", {"ode_backend": "torchode"}),
+}
+HEADLINE = ("sac", "noda_sac", "sb3_sac", "sac_batch256", "noda_sac_rk4", "noda_sac_torchode")
+# result key -> (the faster contender, the slower): the median per-round ratio of their rates
+RATIOS = {
+    "noda_sac_time_per_step_over_sac": ("sac", "noda_sac"),
+    "sac_batch256_time_per_step_over_sac": ("sac", "sac_batch256"),
+    "sac_no_flush_time_per_step_over_sac": ("sac", "sac_no_flush"),
+    "ae_sac_time_per_step_over_sac": ("sac", "ae_sac"),
+    "noda_sac_rk4_time_per_step_over_sac": ("sac", "noda_sac_rk4"),
+    "noda_sac_odeint_time_per_step_over_noda_sac": ("noda_sac", "noda_sac_odeint"),
+    "noda_sac_torchode_time_per_step_over_noda_sac": ("noda_sac", "noda_sac_torchode"),
+    "noda_sac_time_per_step_over_sac_batch256": ("sac_batch256", "noda_sac"),
+    "noda_sac_rk4_time_per_step_over_sac_batch256": ("sac_batch256", "noda_sac_rk4"),
+    "sac_over_sb3": ("sac", "sb3_sac"),
+    "sac_over_sb3_flush": ("sac", "sb3_sac_flush"),
+}
+SUMMARY = (
+    ("sac_over_sb3", "sac / sb3_sac rate: {}x (goal >= 2)"),
+    ("sac_over_sb3_flush", "sac / sb3_sac rate, SB3 with denormals flushed too: {}x"),
+    ("sac_no_flush_time_per_step_over_sac", "sac without flush_denormal, time per env step / sac's: {}x"),
+    ("noda_sac_time_per_step_over_sac", "noda_sac time per env step / sac's: {}x"),
+    ("sac_batch256_time_per_step_over_sac", "SAC alone at noda_sac's batch 256, time per env step / sac's: {}x"),
+    ("ae_sac_time_per_step_over_sac", "ae_sac time per env step / sac's: {}x"),
+    ("noda_sac_rk4_time_per_step_over_sac", "noda_sac with one rk4 step, time per env step / sac's: {}x"),
+    ("noda_sac_odeint_time_per_step_over_noda_sac", "noda_sac through torchdiffeq's odeint, time per env step / noda_sac's (native dopri5): {}x"),
+    ("noda_sac_torchode_time_per_step_over_noda_sac", "noda_sac through torchode, time per env step / noda_sac's (native dopri5): {}x"),
+    ("noda_sac_time_per_step_over_sac_batch256", "noda_sac time per env step / sac_batch256's: {}x (goal <= 2)"),
+    ("noda_sac_rk4_time_per_step_over_sac_batch256", "noda_sac with one rk4 step, time per env step / sac_batch256's: {}x (goal <= 2)"),
+)
+
+
+def make_contenders(args: Any, root: pathlib.Path, warm: tuple[int, int]) -> list[Any]:
+    """The timed contenders in round order: ours and SB3's (the headline's or all), then
+    the population and its separate runs (last, as the population ratio reads them)."""
+    names = HEADLINE if args.headline else ("sac", "noda_sac", "sb3_sac", "sb3_sac_flush",
+                                            *[n for n in OURS if n not in ("sac", "noda_sac")])
+    contenders: list[Any] = []
+    for name in names:
+        if name.startswith("sb3_"):
+            if not args.no_sb3:
+                contenders.append(SB3(*warm, flush=name == "sb3_sac_flush"))
+        else:
+            variant, overrides = OURS[name]
+            contenders.append(Ours(variant, *warm, root, name, **overrides))
+    if args.population:  # a population against as many separate runs, per env step
+        from dreamer.common.torch_setup import fast_bf16
+        precision = "bf16" if fast_bf16(torch.device("cpu")) else "32"
+        contenders.append(Population(args.population, *warm, root, precision))
+        contenders.append(Separate(args.population, *warm, root))
+    return contenders
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500,
@@ -228,6 +296,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="env step of the first update during the warm-up (as mf_update_after)")
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--no-sb3", action="store_true", help="ours only")
+    parser.add_argument("--headline", action="store_true",
+                        help="only the headline rows (HEADLINE and the population), as make bench")
     parser.add_argument("--population", type=int, default=5,
                         help="seeds in the population row and its separate-runs control (0: none)")
     parser.add_argument("--simulator", default=str(ROOT / "bench" / "data" / "noda_sim_hopper.pt"),
@@ -242,26 +312,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         root, warm = pathlib.Path(tmp), (args.warmup, args.update_after)
-        contenders: list[Any] = [Ours("sac", *warm, root), Ours("noda_sac", *warm, root)]
-        if not args.no_sb3:
-            contenders += [SB3(*warm), SB3(*warm, flush=True)]
-        contenders.append(Ours("sac", *warm, root, "sac_no_flush", flush_denormal=False))
-        # where noda_sac's time goes: SAC alone at its batch (256), and AE-SAC (no ODE)
-        contenders.append(Ours("sac", *warm, root, "sac_batch256", mf_batch_size=256))
-        contenders.append(Ours("ae_sac", *warm, root))
-        # the option: one rk4 step over tau (4 NFE per call instead of dopri5's ~20)
-        contenders.append(Ours("noda_sac", *warm, root, "noda_sac_rk4", ode_method="rk4"))
-        # the default native dopri5 against torchdiffeq's odeint (the same steps) and torchode
-        contenders.append(Ours("noda_sac", *warm, root, "noda_sac_odeint",
-                               ode_backend="torchdiffeq"))
-        contenders.append(Ours("noda_sac", *warm, root, "noda_sac_torchode",
-                               ode_backend="torchode"))
+        contenders = make_contenders(args, root, warm)
         slow = {"noda_sac", "ae_sac", "noda_sac_rk4", "noda_sac_odeint", "noda_sac_torchode"}
-        if args.population:  # a population against as many separate runs, per env step
-            from dreamer.common.torch_setup import fast_bf16
-            precision = "bf16" if fast_bf16(torch.device("cpu")) else "32"
-            contenders.append(Population(args.population, *warm, root, precision))
-            contenders.append(Separate(args.population, *warm, root))
         rates: dict[str, list[float]] = {c.name: [] for c in contenders}
         for r in range(args.rounds):
             for contender in contenders:
@@ -273,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
                                              / (time.perf_counter() - start))
             print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rates.items()),
                   flush=True)
-        noda = contenders[1].trainer
+        noda = next(c for c in contenders if c.name == "noda_sac").trainer
         cell = noda.simulator.transition
         batch = noda.replay.sample(noda.batch_size)
         _, metrics = noda.simulator.loss(batch["obs"], batch["action"], batch["reward"],
@@ -282,51 +334,30 @@ def main(argv: list[str] | None = None) -> int:
         cell.stats()
         noda.imagine()
         profile["imagine_nfe"] = float(noda._pending[-1].get("imagine_nfe", float("nan")))
-    ratio = lambda a, b: statistics.median(x / y for x, y in zip(rates[a], rates[b]))  # noqa: E731
     result: dict[str, Any] = {
         "task": TASK, "machine": platform.processor() or platform.machine(),
         "torch": torch.__version__, "threads": torch.get_num_threads(),
-        "steps_per_round": args.steps, "warmup": args.warmup,
+        "headline": args.headline, "steps_per_round": args.steps, "warmup": args.warmup,
         "update_after": args.update_after, "rounds": args.rounds,
-        "env_steps_per_s": {k: round(statistics.median(v), 1) for k, v in rates.items()},
-        "noda_sac_time_per_step_over_sac": round(ratio("sac", "noda_sac"), 2),
-        "sac_batch256_time_per_step_over_sac": round(ratio("sac", "sac_batch256"), 2),
-        "sac_no_flush_time_per_step_over_sac": round(ratio("sac", "sac_no_flush"), 2),
-        "ae_sac_time_per_step_over_sac": round(ratio("sac", "ae_sac"), 2),
-        "noda_sac_rk4_time_per_step_over_sac": round(ratio("sac", "noda_sac_rk4"), 2),
-        "noda_sac_odeint_time_per_step_over_noda_sac": round(
-            ratio("noda_sac", "noda_sac_odeint"), 2),
-        "noda_sac_torchode_time_per_step_over_noda_sac": round(
-            ratio("noda_sac", "noda_sac_torchode"), 2),
-        "noda_sac_time_per_step_over_sac_batch256": round(ratio("sac_batch256", "noda_sac"), 2),
-        "per_round": {k: [round(x, 1) for x in v] for k, v in rates.items()}, "nfe": profile}
+        "env_steps_per_s": {k: round(statistics.median(v), 1) for k, v in rates.items()}}
+    for key, (faster, slower) in RATIOS.items():  # time per env step of `slower` / `faster`'s
+        if faster in rates and slower in rates:
+            result[key] = round(statistics.median(x / y for x, y in zip(rates[faster], rates[slower])), 2)
     if args.population:
         pop, sep = (c.name for c in contenders[-2:])
-        result["population_over_separate"] = round(ratio(pop, sep), 2)
+        result["population_over_separate"] = round(statistics.median(
+            x / y for x, y in zip(rates[pop], rates[sep])), 2)
+    result["per_round"] = {k: [round(x, 1) for x in v] for k, v in rates.items()}
+    result["nfe"] = profile
     if args.simulator and pathlib.Path(args.simulator).is_file():
         result["saved_simulator_nfe"] = saved_simulator_nfe(pathlib.Path(args.simulator))
-    if not args.no_sb3:
-        result["sac_over_sb3"] = round(ratio("sac", "sb3_sac"), 2)
-        result["sac_over_sb3_flush"] = round(ratio("sac", "sb3_sac_flush"), 2)
     print(json.dumps(result, indent=1))
     print(f"\n| contender | env steps/s ({TASK}, median of {args.rounds}) |\n|---|---|")
     for name, value in result["env_steps_per_s"].items():
         print(f"| {name} | {value} |")
-    if "sac_over_sb3" in result:
-        print(f"sac / sb3_sac rate: {result['sac_over_sb3']}x (goal >= 2); against SB3 with "
-              f"denormals flushed too: {result['sac_over_sb3_flush']}x")
-    print(f"sac without flush_denormal, time per env step / sac's: "
-          f"{result['sac_no_flush_time_per_step_over_sac']}x")
-    print(f"noda_sac time per env step / sac's: {result['noda_sac_time_per_step_over_sac']}x "
-          f"(goal <= 2; SAC alone at noda_sac's batch 256: "
-          f"{result['sac_batch256_time_per_step_over_sac']}x, ae_sac: "
-          f"{result['ae_sac_time_per_step_over_sac']}x, noda_sac with one rk4 step: "
-          f"{result['noda_sac_rk4_time_per_step_over_sac']}x)")
-    print(f"noda_sac through torchdiffeq's odeint, time per env step / noda_sac's (native "
-          f"dopri5): {result['noda_sac_odeint_time_per_step_over_noda_sac']}x; through "
-          f"torchode: {result['noda_sac_torchode_time_per_step_over_noda_sac']}x")
-    print(f"noda_sac time per env step / sac_batch256's: "
-          f"{result['noda_sac_time_per_step_over_sac_batch256']}x (goal <= 2)")
+    for key, line in SUMMARY:
+        if key in result:
+            print(line.format(result[key]))
     if "population_over_separate" in result:
         print(f"{pop}: env steps/s over {sep}'s: {result['population_over_separate']}x (goal >= 2)")
     if "saved_simulator_nfe" in result:

@@ -273,7 +273,9 @@ class ODECell(DeterministicCell):
             if method not in TORCHODE_METHODS:
                 raise ValueError(f"ode_backend torchode runs {', '.join(TORCHODE_METHODS)}, "
                                  f"not {method!r}")
-            self.torchode = _torchode_solver(rtol, atol)
+            # kept out of the module tree: its tolerances are no parameters or buffers, so a
+            # state_dict is the same for every backend (a checkpoint loads with any of them)
+            object.__setattr__(self, "torchode", _torchode_solver(rtol, atol))
         self.tau = float(tau)
         if (reg_kinetic or reg_jacobian) and (adjoint or self.torchode is not None):
             raise ValueError("ode_reg_kinetic / ode_reg_jacobian integrate the penalties with "
@@ -413,7 +415,11 @@ class ODECell(DeterministicCell):
 
 def _torchode_solver(rtol: float, atol: float) -> Any:
     """torchode's Dopri5 with an integral step-size controller, differentiated directly
-    (backpropagation through the solver's steps, as the native and torchdiffeq paths)."""
+    (backpropagation through the solver's steps, as the native path). The step sizes are
+    constants to the gradient, as in the native dopri5: backpropagating through torchode's
+    step-size control (its default) gave NaN gradients within ~1,300 NODA-SAC updates on
+    Hopper, once the field had stiffened (NFE 20 -> 26)."""
     import torchode
     return torchode.AutoDiffAdjoint(torchode.Dopri5(),
-                                    torchode.IntegralController(atol=atol, rtol=rtol))
+                                    torchode.IntegralController(atol=atol, rtol=rtol),
+                                    backprop_through_step_size_control=False)

@@ -99,3 +99,26 @@ def test_backends_pick_their_paths():
     assert not ODECell(field, 4, method="dopri5", adjoint=True).native_dopri5
     with pytest.raises(ValueError, match="unknown ode_backend 'scipy'; allowed: native, torchdiffeq"):
         ODECell(field, 4, backend="scipy")
+
+
+def test_torchode_meets_the_native_solution_and_shares_its_state_dict():
+    torch.manual_seed(0)
+    field = MLPField(4, 2, 16, 2, "tanh", init="orthogonal")
+    x, h = torch.randn(32, 2), torch.randn(32, 4)
+    native = ODECell(field, 4, tau=0.5, method="dopri5", rtol=1e-6, atol=1e-6)
+    ode = ODECell(field, 4, tau=0.5, method="dopri5", rtol=1e-6, atol=1e-6, backend="torchode")
+    assert native.state_dict().keys() == ode.state_dict().keys()  # checkpoints load either way
+    field.zero_grad()
+    hb = h.clone().requires_grad_()
+    y = ode(x, hb)
+    y.sin().sum().backward()
+    grads = [p.grad.clone() for p in field.parameters()]
+    field.zero_grad()
+    hn = h.clone().requires_grad_()
+    expected = native(x, hn)
+    expected.sin().sum().backward()
+    torch.testing.assert_close(y, expected, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(hb.grad, hn.grad, rtol=1e-3, atol=1e-3)
+    for got, want in zip(grads, (p.grad for p in field.parameters())):
+        assert torch.isfinite(got).all()
+        torch.testing.assert_close(got, want, rtol=1e-3, atol=1e-3)
