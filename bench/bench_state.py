@@ -230,8 +230,8 @@ OURS = {
     # where noda_sac's time goes: SAC alone at its batch (256), and AE-SAC (no ODE)
     "sac_batch256": ("sac", {"mf_batch_size": 256}),
     "ae_sac": ("ae_sac", {}),
-    # the option: one rk4 step over tau (4 NFE per call instead of dopri5's ~20)
-    "noda_sac_rk4": ("noda_sac", {"ode_method": "rk4"}),
+    # the variant noda_sac_rk4: two rk4 steps over tau (8 NFE per call instead of dopri5's 20-80)
+    "noda_sac_rk4": ("noda_sac_rk4", {}),
     # the default native dopri5 against torchdiffeq's odeint (the same steps) and torchode
     "noda_sac_odeint": ("noda_sac", {"ode_backend": "torchdiffeq"}),
     "noda_sac_torchode": ("noda_sac", {"ode_backend": "torchode"}),
@@ -258,11 +258,11 @@ SUMMARY = (
     ("noda_sac_time_per_step_over_sac", "noda_sac time per env step / sac's: {}x"),
     ("sac_batch256_time_per_step_over_sac", "SAC alone at noda_sac's batch 256, time per env step / sac's: {}x"),
     ("ae_sac_time_per_step_over_sac", "ae_sac time per env step / sac's: {}x"),
-    ("noda_sac_rk4_time_per_step_over_sac", "noda_sac with one rk4 step, time per env step / sac's: {}x"),
+    ("noda_sac_rk4_time_per_step_over_sac", "noda_sac_rk4 (two rk4 steps), time per env step / sac's: {}x"),
     ("noda_sac_odeint_time_per_step_over_noda_sac", "noda_sac through torchdiffeq's odeint, time per env step / noda_sac's (native dopri5): {}x"),
     ("noda_sac_torchode_time_per_step_over_noda_sac", "noda_sac through torchode, time per env step / noda_sac's (native dopri5): {}x"),
     ("noda_sac_time_per_step_over_sac_batch256", "noda_sac time per env step / sac_batch256's: {}x (goal <= 2)"),
-    ("noda_sac_rk4_time_per_step_over_sac_batch256", "noda_sac with one rk4 step, time per env step / sac_batch256's: {}x (goal <= 2)"),
+    ("noda_sac_rk4_time_per_step_over_sac_batch256", "noda_sac_rk4 (two rk4 steps), time per env step / sac_batch256's: {}x (goal <= 2)"),
 )
 
 

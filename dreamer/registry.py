@@ -63,6 +63,9 @@ VARIANT_TABLE = (
             "dreamer.state.sac:SAC", simulator=True),
     Variant("noda_sac", "state", "NODA-SAC", "SAC + the NODA simulator (ODE transition)",
             "dreamer.state.sac:SAC", simulator=True),
+    Variant("noda_sac_rk4", "state", "NODA-SAC (rk4 x2)",
+            "NODA-SAC with two fixed rk4 steps over tau (8 NFE) for the authors' dopri5 1e-7",
+            "dreamer.state.sac:SAC", simulator=True),
 )
 VARIANTS = {v.name: v for v in VARIANT_TABLE}
 NAMES = tuple(VARIANTS)

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from dreamer import config as configuration
+from dreamer import registry
 from dreamer.common import checkpoint
 from dreamer.common.checkpoint import atomic_write
 from dreamer.experiments.run_dir import load_config, load_state_agent
@@ -118,8 +119,9 @@ def cost(simulator: Any, episodes: list[dict[str, np.ndarray]], batch: int = 256
 
 def study(run: pathlib.Path, steps: int) -> list[dict[str, Any]]:
     config = load_config(run)
-    if config.variant != "noda_sac":
-        raise ValueError(f"{run}: a {config.variant} run; the study needs a noda_sac run")
+    if not (registry.VARIANTS[config.variant].simulator and config.sim_transition == "ode"):
+        raise ValueError(f"{run}: a {config.variant} run; the study needs a run whose "
+                         f"simulator is an ODE (noda_sac, noda_sac_rk4)")
     saved = checkpoint.load(run / "checkpoint.pt")
     if saved is None or "simulator" not in saved:
         raise FileNotFoundError(f"{run}: no checkpoint.pt with a simulator")

@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${PYTHON:-.venv/bin/python}
-"$PY" - results/speed/state_bench_history/*.json <<'PYTHON'
+"$PY" - results/speed/state_bench_history/*.json results/speed/bench_2026-12-21/results_state.json <<'PYTHON'
 import json
 import statistics
 import sys

@@ -24,7 +24,7 @@ def test_a_pixel_variant_composes_on_a_pixel_task(variant):
 def test_a_state_variant_composes_on_its_default_state_task(variant):
     config = configuration.compose(["defaults", "debug"], variant)
     assert registry.family_of(config.task).name == "state"
-    assert registry.VARIANTS[variant].simulator == (config.variant in ("ae_sac", "noda_sac"))
+    assert registry.VARIANTS[variant].simulator == (config.variant in ("ae_sac", "noda_sac", "noda_sac_rk4"))
 
 
 def test_a_variant_on_the_other_familys_task_is_refused_with_the_allowed_ones():
