@@ -14,7 +14,10 @@ for seed in 0 1 2; do
   $S --tasks dmc_walker_run dmc_finger_spin --variants gru ode --seeds $seed
 done
 $S --tasks dmc_walker_walk --variants bird --seeds 0 1 2
-# then: the 30-episode final evaluation of every finished run
-.venv/bin/python -m dreamer.experiments.sweep --tasks dmc_walker_walk dmc_walker_run dmc_finger_spin \
-  --variants gru ode bird --seeds 0 1 2 --steps 100000 --configs defaults cpu --root $ROOT --final-eval 30 \
-  --eval_episodes 10 --precision 32 --keep_checkpoints true
+# then: the 30-episode final evaluation of every run above, line by line as they were
+# trained (a sweep trains any unfinished run of its lines before evaluating, so the lines must
+# name only this set's runs). The walker_walk seeds 0 and 1 (the dmc_100k runs) kept no
+# checkpoint: their score stays their last 10-episode evaluation.
+$S --tasks dmc_walker_walk --variants gru ode --seeds 2 --final-eval 30
+$S --tasks dmc_walker_run dmc_finger_spin --variants gru ode --seeds 0 1 2 --final-eval 30
+$S --tasks dmc_walker_walk --variants bird --seeds 0 1 2 --final-eval 30
