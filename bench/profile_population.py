@@ -1,6 +1,6 @@
 """Where a seed population's time goes: cProfile of the population row of bench_state.py.
 
-    OMP_NUM_THREADS=1 python bench/profile_population.py [--seeds 5] [--steps 300]
+    OMP_NUM_THREADS=1 python bench/profile_population.py [--seeds 5] [--steps 300] [--warmup 1500]
 
 Builds the bench's population of `--seeds` SAC seeds on Hopper (bf16 where the CPU has it;
 1,500 warm-up env steps, updates from 1,000), then profiles `--steps` more env steps of all
@@ -26,12 +26,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--warmup", type=int, default=1500, help="random env steps first")
+    parser.add_argument("--update-after", type=int, default=1000)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     from dreamer.common.torch_setup import fast_bf16
     precision = "bf16" if fast_bf16(torch.device("cpu")) else "32"
     with tempfile.TemporaryDirectory() as tmp:
-        population = bench_state.Population(args.seeds, 1500, 1000, pathlib.Path(tmp), precision)
+        population = bench_state.Population(args.seeds, args.warmup, args.update_after,
+                                             pathlib.Path(tmp), precision)
         torch.set_flush_denormal(population.flush)
         profile, start = cProfile.Profile(), time.perf_counter()
         profile.enable()
