@@ -215,7 +215,7 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
     return path
 
 
-KEPT_FILES = ("config.yaml", "metrics.jsonl", "done.json")
+KEPT_FILES = ("config.yaml", "metrics.jsonl", "done.json", "final_eval.json")
 
 
 def keep_runs(root: pathlib.Path, dest: pathlib.Path) -> int:

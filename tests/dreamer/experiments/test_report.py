@@ -89,10 +89,12 @@ def test_keep_runs_copies_the_small_files_and_rebuilds_the_same_table(tmp_path, 
     run = tmp_path / "runs" / "dmc_walker_walk" / "gru" / "s0"
     (run / "done.json").write_text('{"step": 200}')
     (run / "checkpoint.pt").write_bytes(b"large")
+    (run / "final_eval.json").write_text('{"step": 200, "returns": [1.0]}')
     assert report.main([str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--step", "200",
                         "--keep-runs"]) == 0
     kept = tmp_path / "out" / "runs" / "dmc_walker_walk" / "gru" / "s0"
-    assert sorted(p.name for p in kept.iterdir()) == ["config.yaml", "done.json", "metrics.jsonl.gz"]
+    assert sorted(p.name for p in kept.iterdir()) == ["config.yaml", "done.json", "final_eval.json",
+                                                        "metrics.jsonl.gz"]
     assert len(list((tmp_path / "out" / "runs").rglob("config.yaml"))) == 6
     again = report.summarise(report.load_runs(tmp_path / "out" / "runs"), 200)
     assert again == report.summarise(report.load_runs(tmp_path / "runs"), 200)
