@@ -314,8 +314,8 @@ noda_sac:                   # NODA: the authors' field and solver (NODA_tianshou
   ode_atol: 1.0e-7
   ode_tau: 0.1
   ode_layers: 2
-noda_sac_rk4:               # NODA-SAC, the solver loosened: trained simulators on Hopper and
-  task: gym_hopper          #   HalfCheetah predict held-out transitions as well with two rk4
+noda_sac_rk4:               # NODA-SAC, the solver loosened: trained simulators on Hopper,
+  task: gym_hopper          #   HalfCheetah and Ant predict held-out transitions as well with two rk4
   action_repeat: 1          #   steps (8 NFE) as with dopri5 1e-7 (20-50 NFE), within 0.3 %
   sim_transition: ode       #   (docs/results/ode_tolerance.md)
   ode_field: mlp
