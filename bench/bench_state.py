@@ -340,13 +340,14 @@ def main(argv: list[str] | None = None) -> int:
         "headline": args.headline, "steps_per_round": args.steps, "warmup": args.warmup,
         "update_after": args.update_after, "rounds": args.rounds,
         "env_steps_per_s": {k: round(statistics.median(v), 1) for k, v in rates.items()}}
+    def ratio(a: str, b: str) -> float:  # median per-round ratio of a's rate to b's
+        return round(statistics.median(x / y for x, y in zip(rates[a], rates[b])), 2)
     for key, (faster, slower) in RATIOS.items():  # time per env step of `slower` / `faster`'s
         if faster in rates and slower in rates:
-            result[key] = round(statistics.median(x / y for x, y in zip(rates[faster], rates[slower])), 2)
+            result[key] = ratio(faster, slower)
     if args.population:
         pop, sep = (c.name for c in contenders[-2:])
-        result["population_over_separate"] = round(statistics.median(
-            x / y for x, y in zip(rates[pop], rates[sep])), 2)
+        result["population_over_separate"] = ratio(pop, sep)
     result["per_round"] = {k: [round(x, 1) for x in v] for k, v in rates.items()}
     result["nfe"] = profile
     if args.simulator and pathlib.Path(args.simulator).is_file():

@@ -78,6 +78,12 @@ def family_of(task: str) -> Family | None:
     return next((f for f in FAMILIES.values() if task.startswith(f.task_prefix)), None)
 
 
+def is_state_task(task: str) -> bool:
+    """Whether `task` belongs to the state family (gym_*), whatever trained it."""
+    family = family_of(task)
+    return family is not None and family.name == "state"
+
+
 def label(name: str) -> str:
     """The table label of a variant (other run names, e.g. bench's sb3_sac, as they are)."""
     return VARIANTS[name].label if name in VARIANTS else name

@@ -46,18 +46,15 @@ class RunCost:
 def run_cost(folder: pathlib.Path) -> RunCost:
     """The cost of the run in `folder` (see the module docstring)."""
     config = configuration.load(folder / "config.yaml")
-    rows = sorted((r for r in read_metrics(folder / "metrics.jsonl") if "fps" in r),
-                  key=lambda r: r["step"])
-    family = registry.family_of(config["task"])
-    state = family is not None and family.name == "state"
+    rows = sorted(read_metrics(folder / "metrics.jsonl"), key=lambda r: r["step"])
+    state = registry.is_state_task(config["task"])
     threads = int(config.get("mf_threads" if state else "threads", 1) or 1)
     hours, previous = 0.0, 0
-    for row in rows:
+    for row in (r for r in rows if "fps" in r):
         if row["fps"] > 0:
             hours += (row["step"] - previous) / row["fps"] / 3600
         previous = row["step"]
-    nfe = [r["ode_nfe"] for r in sorted(read_metrics(folder / "metrics.jsonl"),
-                                         key=lambda r: r["step"]) if "ode_nfe" in r]
+    nfe = [r["ode_nfe"] for r in rows if "ode_nfe" in r]
     summary = (nfe[0], float(np.median(nfe)), nfe[-1], max(nfe)) if nfe else None
     return RunCost(config["task"], config["variant"], int(config["seed"]), previous, hours,
                    threads, summary)

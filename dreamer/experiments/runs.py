@@ -41,8 +41,7 @@ def load_runs(root: pathlib.Path) -> list[RunCurve]:
         config = configuration.load(path)
         rows = [r for r in read_metrics(path.parent / "metrics.jsonl") if "eval_return" in r]
         rows.sort(key=lambda r: r["step"])
-        family = registry.family_of(config["task"])
-        state = family is not None and family.name == "state"  # sb3_* bench runs too
+        state = registry.is_state_task(config["task"])  # sb3_* bench runs too
         every = config.get("mf_eval_every", config["eval_every"]) if state else config["eval_every"]
         episodes = config.get("mf_eval_episodes", 1) if state else config["eval_episodes"]
         runs.append(RunCurve(config["task"], config["variant"], config["seed"],
