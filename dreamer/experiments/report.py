@@ -15,6 +15,8 @@ first evaluation is marked flat: the rule passes a run that never rose (a locked
 The paper's reported 200k values (`dreamer/experiments/data/paper_table1.csv`) appear as markers, and
 DreamerV1's published scores (`dreamer/experiments/data/dreamerv1_scores.csv`: ~100k, 500k, 1M env steps)
 as black diamonds and, where one lies within a factor 1.25 of `--step`, a table row.
+Published learning curves of state tasks (MBPO's Hopper, `data/mbpo_hopper.csv`; Spinning
+Up's SAC on Hopper and HalfCheetah, `data/spinningup_sac.csv`) are grey lines with std bands.
 Runs of the state variants on gym_* tasks (the paper's model-free half) get a second table
 in `table.md` in the paper's layout (TD3, SAC, AE-SAC, NODA-SAC x InvertedPendulum,
 HalfCheetah, Hopper, Ant, then any other gym task), each cell beside the paper's value
@@ -43,6 +45,8 @@ from dreamer.experiments.runs import RunCurve, load_runs
 PAPER = pathlib.Path(__file__).resolve().parent / "data" / "paper_table1.csv"
 PAPER_MF = PAPER.with_name("paper_table1_mf.csv")
 DREAMERV1 = PAPER.with_name("dreamerv1_scores.csv")  # published at ~100k, 500k, 1M env steps
+PUBLISHED_CURVES = {"MBPO": PAPER.with_name("mbpo_hopper.csv"),  # learning curves, state tasks
+                    "Spinning Up SAC": PAPER.with_name("spinningup_sac.csv")}
 VARIANT_NAMES = {v: registry.label(v) for v in registry.PIXEL_VARIANTS}
 MF_NAMES = {**{v: registry.label(v) for v in registry.STATE_VARIANTS},
             "sb3_sac": "SB3 SAC", "sb3_td3": "SB3 TD3"}  # sb3_*: bench/sb3_compare.py
@@ -80,6 +84,22 @@ def published_scores(path: pathlib.Path = DREAMERV1) -> dict[str, list[tuple[int
         for row in csv.DictReader(f):
             scores[row["task"]].append((int(row["step"]), float(row["mean"])))
     return dict(scores)
+
+
+def published_curves(paths: dict[str, pathlib.Path] | None = None
+                     ) -> dict[str, list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]]:
+    """Published learning curves: {task: [(label, env steps, mean, std), ...]}. Each file has
+    the columns task, env, env_steps, mean, std; lines starting with # give its source."""
+    curves: dict[str, list] = defaultdict(list)
+    for name, path in (PUBLISHED_CURVES if paths is None else paths).items():
+        with open(path) as f:
+            rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+        for task in dict.fromkeys(r["task"] for r in rows):
+            mine = [r for r in rows if r["task"] == task]
+            curves[task].append((f"{name}, published ({mine[0]['env']})",
+                                 *(np.array([float(r[k]) for r in mine])
+                                   for k in ("env_steps", "mean", "std"))))
+    return dict(curves)
 
 
 def published_near(task: str, step: int, scores: dict | None = None) -> tuple[int, float] | None:
@@ -169,6 +189,7 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
     tasks = sorted({r.task for r in runs})
     paper = {**paper_values(), **paper_values(PAPER_MF)}
     scores = published_scores()
+    reference_curves = published_curves()
     colors = {v: f"C{i}" for i, v in enumerate(sorted({r.variant for r in runs}))}
     figure, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.5), squeeze=False)
     for axis, task in zip(axes[0], tasks):
@@ -202,12 +223,17 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
         if published:
             axis.plot(*zip(*published), color="black", marker="D", linestyle="none",
                       label="DreamerV1, published")
+        for style, (label, steps, mean, std) in zip(("--", "-."), reference_curves.get(task, [])):
+            shown = steps <= reach * 1.05
+            axis.plot(steps[shown], mean[shown], color="gray", linestyle=style, label=label)
+            axis.fill_between(steps[shown], (mean - std)[shown], (mean + std)[shown],
+                              color="gray", alpha=0.1)
         axis.set_title(task)
         axis.set_xlabel("env steps")
         axis.set_ylabel("eval return")
         axis.legend(fontsize=7)
-    figure.suptitle("Eval return\nstars: the NODA paper's Table 1 (200k); diamonds: DreamerV1, "
-                    "published", fontsize=8)
+    figure.suptitle("Eval return, mean ± std over seeds\nstars: the NODA paper's Table 1 (200k)\n"
+                    "diamonds: DreamerV1, published; grey: published curves", fontsize=8)
     figure.tight_layout()
     path = out / "curves.png"
     figure.savefig(path, dpi=100)

@@ -53,6 +53,25 @@ def test_a_variant_has_one_colour_in_every_panel(tmp_path, monkeypatch, make_run
     assert colours[0]["NODA-Dreamer"] == colours[1]["NODA-Dreamer"] != colours[1]["Dreamer"]
 
 
+def test_published_curves_are_read_per_task_and_drawn_up_to_the_runs_reach(tmp_path, monkeypatch,
+                                                                          make_run):
+    from matplotlib.figure import Figure
+    curves = report.published_curves()
+    labels = [label for label, *_ in curves["gym_hopper"]]
+    assert labels == ["MBPO, published (Hopper-v2)", "Spinning Up SAC, published (Hopper-v3)"]
+    _, steps, mean, std = curves["gym_hopper"][0]
+    assert mean[steps == 100_000].tolist() == [3325.0] and std[steps == 100_000].tolist() == [310.0]
+    assert [label for label, *_ in curves["gym_half_cheetah"]] == [
+        "Spinning Up SAC, published (HalfCheetah-v3)"]
+    make_run(tmp_path / "runs", "gym_hopper", "sac", 0, [10.0] * 100)  # evaluations to 10k
+    saved = []
+    monkeypatch.setattr(Figure, "savefig", lambda figure, *a, **k: saved.append(figure))
+    report.plot_curves(report.load_runs(tmp_path / "runs"), tmp_path)
+    lines = {line.get_label(): line for line in saved[0].axes[0].get_lines()}
+    assert lines["MBPO, published (Hopper-v2)"].get_xdata().tolist() == [6000, 10000]  # to 10.5k
+    assert lines["Spinning Up SAC, published (Hopper-v3)"].get_xdata().tolist() == []
+
+
 def test_paper_reference_values_are_kept_as_data():
     values = report.paper_values()
     assert values[("dmc_walker_walk", "ode")] == (764.9, 146.9)
