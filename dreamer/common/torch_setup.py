@@ -38,6 +38,15 @@ def resolve_precision(name: str, device: torch.device) -> str:
     return name
 
 
+def slow_bf16_warning(precision: str, device: torch.device) -> str | None:
+    """The line to print when `precision` is bf16 on a device without fast bf16 kernels
+    (on an AVX2-only CPU a bf16 matmul is tens of times slower than fp32), else None."""
+    if precision == "bf16" and not fast_bf16(device):
+        return (f"warning: precision=bf16 on {device.type} without fast bf16 kernels "
+                f"(on CPU: no AVX-512/AMX): slower than --precision 32 or auto")
+    return None
+
+
 def make_adam(params: Iterable[Any], lr: float, eps: float = 1e-8,
               weight_decay: float = 0.0) -> torch.optim.Adam:
     """Adam (L2 `weight_decay` as torch's) with the fused kernel (one kernel for all

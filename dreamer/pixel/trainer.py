@@ -22,7 +22,7 @@ import torch
 
 from dreamer.common import checkpoint
 from dreamer import config as configuration
-from dreamer.common.torch_setup import NonFiniteError, fast_bf16, resolve_device
+from dreamer.common.torch_setup import NonFiniteError, resolve_device, slow_bf16_warning
 from dreamer.pixel.agent import Dreamer, actor_lr_at
 from dreamer.pixel.behavior import imagine_ahead
 from envs.wrappers import set_action_repeat
@@ -68,9 +68,8 @@ class Trainer(LoggedRun):
         self.env.reset()  # renders once: a broken GL setup fails here, before any write
         self.agent = Dreamer(config, self.env.action_dim, self.device)  # also before any write
         config["precision"] = self.agent.precision  # auto resolved: config.yaml says what ran
-        if config.precision == "bf16" and not fast_bf16(self.device):
-            print(f"warning: precision=bf16 on {self.device.type} without fast bf16 kernels "
-                  f"(on CPU: no AVX-512/AMX): slower than --precision 32 or auto", file=sys.stderr)
+        if warning := slow_bf16_warning(config.precision, self.device):
+            print(warning, file=sys.stderr)
         self.logdir.mkdir(parents=True, exist_ok=True)
         configuration.save(config, self.logdir / "config.yaml")
         self.replay = Replay(self.logdir / "replay", config.replay_ram_steps,

@@ -147,3 +147,12 @@ def test_train_py_refuses_a_population_template_without_seed(tmp_path):
                    "--logdir", str(tmp_path / "same"))
     assert result.returncode == 2 and "{seed}" in result.stderr
     assert not (tmp_path / "same").exists()
+
+
+def test_precision_auto_is_resolved_and_recorded_for_the_cpu(tmp_path, monkeypatch):
+    from models import kernels
+    monkeypatch.setattr(kernels, "CPU_BF16", False)  # an AVX2-only CPU: auto is fp32
+    trainer = PopulationTrainer([config(seed=s, steps=50, precision="auto") for s in (0, 1)],
+                                [tmp_path / f"s{s}" for s in (0, 1)])
+    assert [m.config.precision for m in trainer.members] == ["32", "32"]
+    assert "precision: '32'" in (tmp_path / "s0" / "config.yaml").read_text()
