@@ -11,6 +11,7 @@ in another order). A population of one is the single run.
 from __future__ import annotations
 
 import pathlib
+import sys
 from typing import Any, Sequence
 
 from dreamer.state import schedule
@@ -55,7 +56,16 @@ def train_members(members: Sequence[Member], update: schedule.Update) -> None:
 
 
 class StateTrainer(Member):
-    """One run in `logdir`: `run()` trains it to `steps`."""
+    """One run in `logdir`: `run()` trains it to `steps`. Its agent updates in fp32: bf16
+    autocast is for a population's batched updates (dreamer/state/population.py), so a
+    single run records `precision: '32'` whatever was asked."""
+
+    def __init__(self, config: Any, logdir: pathlib.Path) -> None:
+        if config.precision == "bf16":
+            print("note: precision=bf16 applies to the batched updates of a seed population "
+                  "(--seeds with two or more); this single run trains in fp32", file=sys.stderr)
+        config["precision"] = "32"
+        super().__init__(config, logdir)
 
     def run(self) -> None:
         train_members([self], schedule.one_by_one)
@@ -76,7 +86,10 @@ class PopulationTrainer:
         if varying:
             raise ValueError(f"a population's runs differ only in their seeds, not in "
                              f"{', '.join(varying)}")
-        self.members = [Member(c, d) for c, d in zip(configs, logdirs)]
+        if len(configs) == 1:  # a population of one is the single run, precision too
+            self.members: list[Member] = [StateTrainer(configs[0], logdirs[0])]
+        else:
+            self.members = [Member(c, d) for c, d in zip(configs, logdirs)]
         self._update = batched_update
         self.config = configs[0]
 

@@ -156,3 +156,10 @@ def test_precision_auto_is_resolved_and_recorded_for_the_cpu(tmp_path, monkeypat
                                 [tmp_path / f"s{s}" for s in (0, 1)])
     assert [m.config.precision for m in trainer.members] == ["32", "32"]
     assert "precision: '32'" in (tmp_path / "s0" / "config.yaml").read_text()
+
+
+def test_a_single_run_records_the_fp32_it_trains_in(tmp_path, capsys):
+    run = StateTrainer(config(steps=50, precision="bf16"), tmp_path / "single")
+    assert run.config.precision == "32"
+    assert "precision: '32'" in (tmp_path / "single" / "config.yaml").read_text()
+    assert "this single run trains in fp32" in capsys.readouterr().err
