@@ -9,7 +9,8 @@ steps since the previous row / that row's `fps`, env steps per second; so evalua
 inside a log interval counts, time before the first row does not), core-hours (wall hours
 x the run's torch threads, `mf_threads` for state runs and `threads` for pixel runs), and
 where the run logs `ode_nfe` (function evaluations per ODE solve, of the training batch):
-its first, median, last and largest value over the run.
+its first, median, last and largest value over the run; and, for a state run with a
+simulator, its `sim_schedule`.
 """
 from __future__ import annotations
 
@@ -37,6 +38,7 @@ class RunCost:
     hours: float  # wall hours over the logged rows
     threads: int
     nfe: tuple[float, float, float, float] | None  # first, median, last, max ode_nfe
+    schedule: str = "-"  # sim_schedule of a state run with a simulator, else "-"
 
     @property
     def core_hours(self) -> float:
@@ -56,8 +58,10 @@ def run_cost(folder: pathlib.Path) -> RunCost:
         previous = row["step"]
     nfe = [r["ode_nfe"] for r in rows if "ode_nfe" in r]
     summary = (nfe[0], float(np.median(nfe)), nfe[-1], max(nfe)) if nfe else None
+    variant = registry.VARIANTS.get(config["variant"])
+    schedule = config.get("sim_schedule", "-") if getattr(variant, "simulator", None) else "-"
     return RunCost(config["task"], config["variant"], int(config["seed"]), previous, hours,
-                   threads, summary)
+                   threads, summary, schedule)
 
 
 def find_runs(roots: Sequence[pathlib.Path]) -> list[pathlib.Path]:
@@ -73,13 +77,14 @@ def find_runs(roots: Sequence[pathlib.Path]) -> list[pathlib.Path]:
 
 
 def table(costs: Sequence[RunCost]) -> str:
-    """A markdown table, one row per run, and a row per (task, variant) with the mean."""
+    """A markdown table, one row per run."""
     out = io.StringIO()
-    out.write("| task | variant | seed | env steps | wall h | threads | core-h | "
-              "NFE first | NFE median | NFE last | NFE max |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
-    for c in sorted(costs, key=lambda c: (c.task, c.variant, c.seed)):
+    out.write("| task | variant | schedule | seed | env steps | wall h | threads | core-h | "
+              "NFE first | NFE median | NFE last | NFE max |\n"
+              "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    for c in sorted(costs, key=lambda c: (c.task, c.variant, c.schedule, c.seed)):
         nfe = " | ".join(f"{v:.1f}" for v in c.nfe) if c.nfe else "- | - | - | -"
-        out.write(f"| {c.task} | {c.variant} | {c.seed} | {c.steps:,} | {c.hours:.2f} | "
+        out.write(f"| {c.task} | {c.variant} | {c.schedule} | {c.seed} | {c.steps:,} | {c.hours:.2f} | "
                   f"{c.threads} | {c.core_hours:.2f} | {nfe} |\n")
     return out.getvalue()
 

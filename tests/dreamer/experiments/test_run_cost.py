@@ -7,10 +7,10 @@ from dreamer import config as configuration
 from dreamer.experiments import run_cost
 
 
-def write_run(root, variant, rows, threads=2, zipped=False):
+def write_run(root, variant, rows, threads=2, zipped=False, blocks=()):
     logdir = root / "gym_hopper" / variant / "s0"
     logdir.mkdir(parents=True)
-    config = configuration.compose(["defaults", "debug"], variant,
+    config = configuration.compose(["defaults", "debug", *blocks], variant,
                                    {"task": "gym_hopper", "seed": 0, "mf_threads": threads})
     configuration.save(config, logdir / "config.yaml")
     text = "".join(json.dumps(r) + "\n" for r in rows)
@@ -36,15 +36,16 @@ def test_hours_sum_each_interval_over_its_rate_and_nfe_is_summarised(tmp_path):
 
 def test_table_has_a_row_per_run_and_dashes_without_an_ode(tmp_path):
     write_run(tmp_path / "a", "sac", [{"step": 1000, "fps": 100.0}])
-    write_run(tmp_path / "b", "noda_sac", [{"step": 1000, "fps": 10.0, "ode_nfe": 30.0}])
+    write_run(tmp_path / "b", "noda_sac", [{"step": 1000, "fps": 10.0, "ode_nfe": 30.0}],
+              blocks=["mixed"])
     out = tmp_path / "cost.md"
     assert run_cost.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out)]) == 0
     lines = out.read_text().splitlines()
     assert len(lines) == 4
     sac = next(line for line in lines if "| sac |" in line)
     noda = next(line for line in lines if "| noda_sac |" in line)
-    assert "| 1,000 |" in sac and sac.endswith("- | - | - | - |")
-    assert noda.endswith("30.0 | 30.0 | 30.0 | 30.0 |")
+    assert "| sac | - | 0 | 1,000 |" in sac and sac.endswith("- | - | - | - |")
+    assert "| noda_sac | mixed | 0 |" in noda and noda.endswith("30.0 | 30.0 | 30.0 | 30.0 |")
 
 
 def test_a_root_without_runs_is_refused(tmp_path):
