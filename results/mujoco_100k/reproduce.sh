@@ -12,5 +12,8 @@ OUT=results/mujoco_100k
     --tasks gym_hopper --reps 2000 --seed 0 > /dev/null
 "$PY" -m dreamer.experiments.aggregate $OUT/runs --out $OUT/aggregate_half_cheetah \
     --step 100000 --tasks gym_half_cheetah --reps 2000 --seed 0 > /dev/null
-"$PY" -m dreamer.experiments.report $OUT/pilot/runs --out $OUT/pilot --step 28000 > /dev/null
+for schedule in mixed branched; do  # one report each: both runs are noda_sac seed 0
+    "$PY" -m dreamer.experiments.report $OUT/pilot/runs/gym_hopper/noda_sac_$schedule \
+        --out $OUT/pilot/$schedule --step 28000 > /dev/null
+done
 "$PY" -m dreamer.experiments.run_cost $OUT/runs $OUT/pilot/runs --out $OUT/cost.md > /dev/null
