@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import pathlib
 import sys
 from collections import defaultdict
@@ -223,7 +224,8 @@ def plot_curves(runs: list[RunCurve], out: pathlib.Path) -> pathlib.Path:
         if published:
             axis.plot(*zip(*published), color="black", marker="D", linestyle="none",
                       label="DreamerV1, published")
-        for style, (label, steps, mean, std) in zip(("--", "-."), reference_curves.get(task, [])):
+        for style, (label, steps, mean, std) in zip(itertools.cycle(("--", "-.", ":")),
+                                                     reference_curves.get(task, [])):
             shown = steps <= reach * 1.05
             axis.plot(steps[shown], mean[shown], color="gray", linestyle=style, label=label)
             axis.fill_between(steps[shown], (mean - std)[shown], (mean + std)[shown],

@@ -59,7 +59,7 @@ def run_cost(folder: pathlib.Path) -> RunCost:
     nfe = [r["ode_nfe"] for r in rows if "ode_nfe" in r]
     summary = (nfe[0], float(np.median(nfe)), nfe[-1], max(nfe)) if nfe else None
     variant = registry.VARIANTS.get(config["variant"])
-    schedule = config.get("sim_schedule", "-") if getattr(variant, "simulator", None) else "-"
+    schedule = config.get("sim_schedule", "-") if variant is not None and variant.simulator else "-"
     return RunCost(config["task"], config["variant"], int(config["seed"]), previous, hours,
                    threads, summary, schedule)
 

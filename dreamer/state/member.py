@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import sys
 import time
 from typing import Any
 
@@ -42,8 +41,7 @@ from dreamer.common import checkpoint
 from dreamer import config as configuration
 from dreamer import registry
 from dreamer.common.logger import LoggedRun
-from dreamer.common.torch_setup import (NonFiniteError, make_adam, resolve_device,
-                                         resolve_precision, slow_bf16_warning)
+from dreamer.common.torch_setup import NonFiniteError, make_adam, resolve_device
 from dreamer.state.replay import TransitionReplay
 from envs import make_env
 from envs.gym import task_dof
@@ -63,9 +61,6 @@ class Member(LoggedRun):
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.device = resolve_device(config.device)
-        config["precision"] = resolve_precision(config.precision, self.device)  # as it ran
-        if warning := slow_bf16_warning(config.precision, self.device):
-            print(warning, file=sys.stderr)
         self.env = make_env(config, config.seed)
         self.eval_env = make_env(config, config.seed + 10_000)
         obs_dim, action_dim = self.env.obs_dim, self.env.action_dim

@@ -14,6 +14,7 @@ import pathlib
 import sys
 from typing import Any, Sequence
 
+from dreamer.common.torch_setup import resolve_device, resolve_precision, slow_bf16_warning
 from dreamer.state import schedule
 from dreamer.state.member import Member, eval_rule
 
@@ -55,16 +56,31 @@ def train_members(members: Sequence[Member], update: schedule.Update) -> None:
         member.finish()
 
 
-class StateTrainer(Member):
-    """One run in `logdir`: `run()` trains it to `steps`. Its agent updates in fp32: bf16
-    autocast is for a population's batched updates (dreamer/state/population.py), so a
-    single run records `precision: '32'` whatever was asked."""
-
-    def __init__(self, config: Any, logdir: pathlib.Path) -> None:
-        if config.precision == "bf16":
+def settle_precision(configs: Sequence[Any], batched: bool) -> None:
+    """Set every config's `precision` to what its agent updates run in, before a member
+    saves it: bf16 autocast only in a population's batched updates (`auto` resolved for
+    the device, with a warning where bf16 is slow), fp32 in a single run's."""
+    asked = configs[0].precision
+    if batched:
+        device = resolve_device(configs[0].device)
+        ran = resolve_precision(asked, device)
+        if warning := slow_bf16_warning(ran, device):
+            print(warning, file=sys.stderr)
+    else:
+        if asked == "bf16":
             print("note: precision=bf16 applies to the batched updates of a seed population "
                   "(--seeds with two or more); this single run trains in fp32", file=sys.stderr)
-        config["precision"] = "32"
+        ran = "32"
+    for config in configs:
+        config["precision"] = ran
+
+
+class StateTrainer(Member):
+    """One run in `logdir`: `run()` trains it to `steps`; its agent updates in fp32, which
+    its config.yaml records (`settle_precision`)."""
+
+    def __init__(self, config: Any, logdir: pathlib.Path) -> None:
+        settle_precision([config], batched=False)
         super().__init__(config, logdir)
 
     def run(self) -> None:
@@ -86,10 +102,8 @@ class PopulationTrainer:
         if varying:
             raise ValueError(f"a population's runs differ only in their seeds, not in "
                              f"{', '.join(varying)}")
-        if len(configs) == 1:  # a population of one is the single run, precision too
-            self.members: list[Member] = [StateTrainer(configs[0], logdirs[0])]
-        else:
-            self.members = [Member(c, d) for c, d in zip(configs, logdirs)]
+        settle_precision(configs, batched=len(configs) > 1)  # one member: the single run
+        self.members = [Member(c, d) for c, d in zip(configs, logdirs)]
         self._update = batched_update
         self.config = configs[0]
 
