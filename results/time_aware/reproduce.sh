@@ -23,3 +23,5 @@ if [[ "${1:-}" == "--train" ]]; then
   wait
 fi
 "$PY" -m dreamer.studies.wmtime --report-only --out $OUT > /dev/null
+# agents/: the cartpole_balance attempt's table and curves from its kept metrics
+"$PY" -m dreamer.experiments.report $OUT/agents/runs --out $OUT/agents --step 20000 > /dev/null
