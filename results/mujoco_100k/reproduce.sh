@@ -9,9 +9,9 @@ PY=${PYTHON:-.venv/bin/python}
 OUT=results/mujoco_100k
 "$PY" -m dreamer.experiments.report $OUT/runs --out $OUT --step 100000 > /dev/null
 "$PY" -m dreamer.experiments.aggregate $OUT/runs --out $OUT/aggregate --step 100000 \
-    --tasks gym_hopper --reps 2000 --seed 0 > /dev/null
+    --tasks gym_hopper --reps 2000 --seed 0 --pairs sac_b256:sac > /dev/null
 "$PY" -m dreamer.experiments.aggregate $OUT/runs --out $OUT/aggregate_half_cheetah \
-    --step 100000 --tasks gym_half_cheetah --reps 2000 --seed 0 > /dev/null
+    --step 100000 --tasks gym_half_cheetah --reps 2000 --seed 0 --pairs sac_b256:sac > /dev/null
 for schedule in mixed branched; do  # one report each: both runs are noda_sac seed 0
     "$PY" -m dreamer.experiments.report $OUT/pilot/runs/gym_hopper/noda_sac_$schedule \
         --out $OUT/pilot/$schedule --step 28000 > /dev/null
